@@ -59,6 +59,7 @@ from samarl.comms.roles import HEAD, elect_heads, expected_delivery, follower_ra
 from samarl.comms.schedule import Schedule, ScheduleError, aloha_start_times, build_schedule
 from samarl.tensorstate import TensorState
 from samarl.world.obstacles import Obstacles
+from samarl.world.tensorops import batch_last, le
 
 GLO_REQUEST, GLO_REPLY = int(BeaconType.GLO_REQUEST), int(BeaconType.GLO_REPLY)
 LOC_REQUEST, LOC_REPLY = int(BeaconType.LOC_REQUEST), int(BeaconType.LOC_REPLY)
@@ -143,23 +144,41 @@ def shadowed(obstacles: Obstacles, a: torch.Tensor, b: torch.Tensor) -> torch.Te
     A sphere or a vertical cylinder of radius r can only cut a segment whose horizontal projection
     passes within r of its centre (axis), so the exact test runs only on those (segment, obstacle)
     pairs: the result is the same, at a fraction of the cost for the many paths of a step.
+    `a` may also be [S, 1, 3], one start for all P segments of a row (the sender of a packet).
     Returns [S, P] bool.
+
+    The broad phase works batch-last ([K, P, S], so the elementwise kernels run over the long
+    batch), with the same float operations per (segment, obstacle) in the same order as the
+    [S, P, K] formulation, and takes its pairs in (s, p, k) order: the same candidates, bit for bit.
     """
-    S, P, _ = a.shape
-    d = b - a
-    dx, dy = d[..., 0:1], d[..., 1:2]  # [S, P, 1]
-    wx = obstacles.center[:, None, :, 0] - a[..., 0:1]  # [S, P, K]
-    wy = obstacles.center[:, None, :, 1] - a[..., 1:2]
-    t = ((wx * dx + wy * dy) / (dx * dx + dy * dy).clamp_min(1e-9)).clamp(0.0, 1.0)
-    gx, gy = wx - t * dx, wy - t * dy
-    near = (gx * gx + gy * gy <= (obstacles.radius * obstacles.radius)[:, None, :]) & obstacles.active[:, None, :]
-    s, p, k = near.nonzero(as_tuple=True)
+    S, P, _ = b.shape
+    if obstacles.radius.shape[1] == 0:  # a world without obstacle slots
+        return torch.zeros(S, P, dtype=torch.bool, device=b.device)
+    start = batch_last(a)  # [3, 1 or P, S]
+    d = batch_last(b) - start  # [3, P, S]
+    dx, dy = d[0], d[1]  # [P, S]
+    center = batch_last(obstacles.center)  # [3, K, S]
+    wx = center[0].unsqueeze(1) - start[0]  # [K, 1 or P, S]
+    wy = center[1].unsqueeze(1) - start[1]
+    t = wx * dx  # [K, P, S]
+    t += wy * dy
+    t /= (dx * dx + dy * dy).clamp_min(1e-9)
+    t.clamp_(0.0, 1.0)
+    gx = wx - t * dx
+    gy = wy - t.mul_(dy)
+    # An inactive slot gets r^2 = -1, which no squared distance is below.
+    r2 = batch_last(torch.where(obstacles.active, obstacles.radius * obstacles.radius, -1.0)).unsqueeze(1)
+    near = le(gx.mul_(gx).add_(gy.mul_(gy)), r2)  # [K, P, S] 0/1
+    # The near pairs in (s, p, k) order: the segments near any obstacle, then their obstacles.
+    s, p = near.amax(0).t().nonzero(as_tuple=True)
+    j, k = near[:, p, s].t().nonzero(as_tuple=True)
+    s, p = s[j], p[j]
     candidate = Obstacles(
         center=obstacles.center[s, k].unsqueeze(1), radius=obstacles.radius[s, k].unsqueeze(1),
         is_cylinder=obstacles.is_cylinder[s, k].unsqueeze(1), active=torch.ones_like(s, dtype=torch.bool).unsqueeze(1),
     )
-    hit = candidate.path_blocked(a[s, p].unsqueeze(1), b[s, p].unsqueeze(1)).squeeze(1)
-    return torch.zeros(S, P, device=a.device).index_put_((s, p), hit.float(), accumulate=True) > 0
+    hit = candidate.path_blocked(a.expand(S, P, 3)[s, p].unsqueeze(1), b[s, p].unsqueeze(1)).squeeze(1)
+    return torch.zeros(S, P, device=b.device).index_put_((s, p), hit.float(), accumulate=True) > 0
 
 
 @dataclasses.dataclass
@@ -279,6 +298,7 @@ class AcousticNetwork(Network):
             bit_length(BeaconType.LOC_REPLY, has_detection=0),
             bit_length(BeaconType.LOC_REPLY, has_detection=1),
         )
+        self._own_cache: tuple[torch.Tensor, torch.Tensor] | None = None  # see _own_slots
         self.state = self._blank(num_envs)
 
     # ------------------------------------------------------------------ state
@@ -534,7 +554,16 @@ class AcousticNetwork(Network):
 
     def _own_slots(self) -> torch.Tensor:
         """The slots every node transmits in, [B, R, J] long (-1: none): an LC-AUV its Loc_Request
-        and Glo_Reply, a follower its Loc_Reply, the USV-GC every band's Glo_Request."""
+        and Glo_Reply, a follower its Loc_Reply, the USV-GC every band's Glo_Request.
+
+        They follow from the heads alone, which change only at an election: the table is kept
+        until `state.head` differs from the heads it was built for."""
+        head, cached = self.state.head, self._own_cache
+        if cached is None or not torch.equal(cached[0], head):
+            cached = self._own_cache = (head.clone(), self._build_own_slots())
+        return cached[1]
+
+    def _build_own_slots(self) -> torch.Tensor:
         st, B, N = self.state, self.num_envs, self.n_agents
         head_of = st.head[:, self.cluster]  # [B, N]
         is_head = head_of == torch.arange(N, device=self.device)
@@ -571,35 +600,14 @@ class AcousticNetwork(Network):
         arrive = stamp.unsqueeze(-1) + dist / self.sound_speed  # [K, R] delay d / c
         done = arrive + airtime.unsqueeze(-1)  # reception ends
 
-        obstacles = None if inp.obstacles is None else inp.obstacles.select(fb)
         blocked = (
-            shadowed(obstacles, tx.unsqueeze(1).expand(K, R, 3), rx) if obstacles is not None
+            shadowed(inp.obstacles.select(fb), tx.unsqueeze(1), rx) if inp.obstacles is not None
             else torch.zeros(K, R, dtype=torch.bool, device=dev)
         )
         # Half-duplex: the receiver is sending one of its own packets while this one arrives.
-        own = self._own_slots()[fb]  # [K, R, J]
-        own_start = occ[fb.view(K, 1, 1), own.clamp(min=0)]  # [K, R, J, 3]
-        own_end = own_start + self.slot_airtime[own.clamp(min=0)].unsqueeze(-1)
-        busy = (
-            (own_start < done.view(K, R, 1, 1)) & (arrive.view(K, R, 1, 1) < own_end) & (own >= 0).unsqueeze(-1)
-        ).flatten(2).any(-1)
+        busy = self._receiver_busy(fb, occ, arrive, done)
         # Collisions: another packet of the band (previous, this or next cycle) overlaps at the receiver.
-        ps = self.partners[fs]  # [K, P']
-        p_snd = sender[fb.unsqueeze(-1), ps]
-        p_pos = pos_all[fb.unsqueeze(-1), p_snd]  # [K, P', 3]
-        p_arrive = occ[fb.unsqueeze(-1), ps].unsqueeze(-1) + (torch.cdist(p_pos, rx) / self.sound_speed).unsqueeze(2)
-        p_done = p_arrive + self.slot_airtime[ps][..., None, None]  # [K, P', 3, R]
-        overlap = (
-            (p_arrive < done.view(K, 1, 1, R)) & (arrive.view(K, 1, 1, R) < p_done)
-            & active[fb.unsqueeze(-1), ps][..., None, None] & (p_snd[..., None, None] != rid)
-            & (occ[fb.unsqueeze(-1), ps] >= 0).unsqueeze(-1)  # no packets before the mission starts
-        )
-        qk, qp, _, qr = overlap.nonzero(as_tuple=True)
-        if obstacles is not None:
-            quiet = shadowed(obstacles.select(qk), p_pos[qk, qp].unsqueeze(1), rx[qk, qr].unsqueeze(1)).squeeze(1)
-        else:
-            quiet = torch.zeros_like(qk, dtype=torch.bool)
-        hits = torch.zeros(K, R, device=dev).index_put_((qk, qr), (~quiet).float(), accumulate=True)
+        hits = self._collision_hits(inp.obstacles, fb, fs, snd, occ, sender, active, pos_all, rx, dist, arrive, done, blocked)
 
         ge_rows = GilbertElliottState(bad=st.ge.bad[fb, snd])  # [K, R] burst state of the sender's links
         delivered, _, ge_new = sample_delivery(
@@ -657,6 +665,100 @@ class AcousticNetwork(Network):
         delivered_now = torch.zeros(B, device=dev).index_add_(0, fb, got.sum(-1).float())
         expected_now = torch.zeros(B, device=dev).index_add_(0, fb, addressee.sum(-1).float())
         return bits_step, delivered_now, expected_now
+
+    def _receiver_busy(self, fb, occ, arrive, done):
+        """[K, R] bool: receiver r sends one of its own packets (previous, this or next cycle) while
+        packet k arrives there, own_start < done and arrive < own_end.
+
+        The own intervals are built per world, [B, R, J * 3] (no slot: one ending at -inf). A column
+        of that table can only meet a packet where one of its intervals meets [min arrive, max done]
+        of its world's packets (the same comparisons), so only those columns are compared packet by
+        packet: the same result.
+        """
+        B = self.num_envs
+        own = self._own_slots()  # [B, R, J]
+        slot = own.clamp(min=0)
+        own_start = occ[torch.arange(B, device=self.device).view(B, 1, 1), slot]  # [B, R, J, 3]
+        air = torch.where(own >= 0, self.slot_airtime[slot], -math.inf)
+        own_end = (own_start + air.unsqueeze(-1)).flatten(2)  # [B, R, J * 3]
+        own_start = own_start.flatten(2)
+        first = torch.full((B,), math.inf, device=self.device).scatter_reduce(0, fb, arrive.amin(-1), "amin")
+        last = torch.full((B,), -math.inf, device=self.device).scatter_reduce(0, fb, done.amax(-1), "amax")
+        live = ((own_start < last.view(B, 1, 1)) & (own_end > first.view(B, 1, 1))).flatten(0, 1).any(0)  # [J * 3]
+        cols = live.nonzero().squeeze(-1)
+        own_start, own_end = own_start[:, :, cols][fb], own_end[:, :, cols][fb]  # [K, R, live columns]
+        return ((own_start < done.unsqueeze(-1)) & (arrive.unsqueeze(-1) < own_end)).any(-1)
+
+    def _collision_hits(self, obstacles, fb, fs, snd, occ, sender, active, pos_all, rx, dist, arrive, done, blocked):
+        """[K, R] float: how many other packets of packet k's band overlap it at receiver r, unshadowed.
+
+        A partner slot p (same band, previous / this / next cycle c) overlaps at r when
+        p_arrive < done_r and arrive_r < p_done, with p_arrive = occ + |p_pos - rx_r| / c_sound and
+        p_done = p_arrive + airtime_p, its sender active and not r, and occ >= 0. The exact test runs
+        only on the (k, p, c) that pass a broad phase on [K, P', 3] which no overlapping triple fails,
+        so `hits` is the brute-force result bit for bit:
+        - p_arrive >= occ (a distance is >= 0, and float rounding is monotone), so p_arrive < done_r
+          needs occ < max_r done;
+        - |p_pos - rx_r| <= |p_pos - tx| + |tx - rx_r| (triangle inequality; |p_pos - tx| is
+          dist[k, p_snd], the partner's sender being a node too); with 1 m more for the
+          rounding of the distances, bound = (occ + reach / c_sound) + airtime_p, computed with the
+          same monotone float operations as p_done, is >= p_done at every r, so arrive_r < p_done
+          needs min_r arrive < bound.
+        Under TDMA most partner slots lie far from the packet in time, so few candidates remain.
+        An overlapping packet does not count where its own path to r is shadowed (`obstacles` of
+        the worlds, `blocked` [K, R] of this step's packet paths: see `_paths_shadowed`).
+        """
+        K, R = done.shape
+        rid = torch.arange(R, device=self.device)
+        ps = self.partners[fs]  # [K, P']
+        kp = fb.unsqueeze(-1)
+        p_snd = sender[kp, ps]
+        p_occ = occ[kp, ps]  # [K, P', 3]
+        p_air = self.slot_airtime[ps]  # [K, P']
+        reach = dist.gather(1, p_snd) + (dist.amax(-1, keepdim=True) + 1.0)  # [K, P']
+        bound = (p_occ + (reach / self.sound_speed).unsqueeze(-1)) + p_air.unsqueeze(-1)  # [K, P', 3]
+        candidate = (
+            (p_occ < done.amax(-1).view(K, 1, 1)) & (arrive.amin(-1).view(K, 1, 1) < bound)
+            & active[kp, ps].unsqueeze(-1) & (p_occ >= 0)  # no packets before the mission starts
+        )
+        ck, cp, cc = candidate.nonzero(as_tuple=True)  # [Q], in the order of the brute-force nonzero
+        # The distances as the full [K, P', R] cdist gives them, for the packets with a candidate:
+        # the same [P', R] problem per packet (cdist takes its per-pair or, past 25 points a side,
+        # its matmul path by those sizes).
+        rows, row_of = torch.unique_consecutive(ck, return_inverse=True)
+        q_dist = torch.cdist(pos_all[fb[rows].unsqueeze(-1), p_snd[rows]], rx[rows])[row_of, cp]  # [Q, R]
+        q_arrive = p_occ[ck, cp, cc].unsqueeze(-1) + q_dist / self.sound_speed
+        q_done = q_arrive + p_air[ck, cp].unsqueeze(-1)
+        overlap = (q_arrive < done[ck]) & (arrive[ck] < q_done) & (p_snd[ck, cp].unsqueeze(-1) != rid)  # [Q, R]
+        qi, qr = overlap.nonzero(as_tuple=True)
+        qk, qp = ck[qi], cp[qi]
+        if obstacles is not None and qk.numel() > 0:  # (TDMA: mostly no overlap at all)
+            quiet = self._paths_shadowed(obstacles, pos_all, fb, snd, blocked, fb[qk], p_snd[qk, qp], qr)
+        else:
+            quiet = torch.zeros_like(qk, dtype=torch.bool)
+        return torch.zeros(K, R, device=self.device).index_put_((qk, qr), (~quiet).float(), accumulate=True)
+
+    def _paths_shadowed(self, obstacles, pos_all, fb, snd, blocked, world, src, dst):
+        """Whether the paths src -> dst (nodes, in worlds `world`, [Q] each) are shadowed, [Q] bool.
+
+        A path's fate depends only on its world and its two end nodes, and `shadowed` decides each
+        path on its own, whatever it is batched with; so the paths this step's packets (fb, snd -> r)
+        already took are read from their `blocked` [K, R], and each other distinct path is tested once.
+        """
+        B, R, dev = self.num_envs, self.R, self.device
+        K = fb.shape[0]
+        # Path (world, src, dst) -> its row in cat([blocked, fresh]), -1 while unknown; where two
+        # packets took one path, either row holds the same answer.
+        table = torch.full((B * R * R,), -1, dtype=torch.long, device=dev)
+        table[((fb * R + snd) * R).unsqueeze(-1) + torch.arange(R, device=dev)] = torch.arange(K * R, device=dev).view(K, R)
+        key = (world * R + src) * R + dst
+        need = torch.zeros(B * R * R, dtype=torch.bool, device=dev)
+        need[key[table[key] < 0]] = True
+        new = need.nonzero().squeeze(-1)  # [U] the other distinct paths
+        w, i, j = new // (R * R), new // R % R, new % R
+        fresh = shadowed(obstacles.select(w), pos_all[w, i].unsqueeze(1), pos_all[w, j].unsqueeze(1)).squeeze(1)
+        table[new] = torch.arange(K * R, K * R + new.shape[0], device=dev)
+        return torch.cat([blocked.flatten(), fresh])[table[key]]
 
     def _receive(self, t: torch.Tensor, advance: torch.Tensor):
         """Apply the packets whose reception ends in this step. Returns topology [B, N, N],
