@@ -119,3 +119,48 @@ def test_the_trainer_counts_worker_steps_toward_its_budget_and_logs_their_episod
     assert len(evaluations) == 2 and 0 < evaluations[0] < evaluations[1]
     episodes = [json.loads(line) for line in (tmp_path / "episodes.jsonl").read_text().splitlines()]
     assert len(episodes) == summary["episodes"] > 0
+
+
+ORPHAN_SCRIPT = """
+import functools, sys
+from samarl.algos.core.synthetic import SyntheticEnv
+from samarl.algos.maa3c import MAA3C
+from samarl.algos.registry import algorithm_config
+from samarl.env.spec import EnvSpec
+spec = EnvSpec(n_agents=3, obs_dim=6, state_dim=10, act_dim=2, n_scenes=4, episode_limit=5)
+algo = MAA3C(spec, algorithm_config("maa3c", {"hidden": [8], "num_workers": 2}), seed=0,
+             env_factory=functools.partial(SyntheticEnv, spec, 2))
+algo.update()  # both workers up and warm
+print(*(p.pid for p in algo.processes), flush=True)
+algo.collect(None, 10**12)  # killed while the workers are in the middle of their segments
+"""
+
+
+def _running(pid: int) -> bool:
+    try:
+        with open(f"/proc/{pid}/stat") as f:
+            return f.read().rsplit(")", 1)[1].split()[0] != "Z"  # a zombie has ended
+    except FileNotFoundError:
+        return False
+
+
+@pytest.mark.skipif(not os.path.isdir("/proc"), reason="reads process states from /proc")
+def test_workers_end_when_the_trainer_is_killed():
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    proc = subprocess.Popen([sys.executable, "-c", ORPHAN_SCRIPT], stdout=subprocess.PIPE, text=True)
+    try:
+        pids = [int(x) for x in proc.stdout.readline().split()]
+        assert len(pids) == 2 and all(_running(pid) for pid in pids)
+        time.sleep(0.5)
+        proc.send_signal(signal.SIGKILL)
+        proc.wait()
+        deadline = time.monotonic() + 20.0
+        while any(_running(pid) for pid in pids) and time.monotonic() < deadline:
+            time.sleep(0.2)
+        assert not any(_running(pid) for pid in pids)
+    finally:
+        proc.kill()
