@@ -69,6 +69,7 @@ from samarl.algos.core.trainer import EpisodeTracker
 from samarl.algos.mappo import GaussianActor, ValueInput, actor_input, value_input, value_input_dim
 from samarl.configbase import StrictModel
 from samarl.env.spec import BatchedMultiAgentEnv, EnvSpec, StepResult
+from samarl.processes import exit_with_parent
 
 EnvFactory = Callable[..., BatchedMultiAgentEnv]
 """A picklable callable: `env_factory(seed=s)` returns an auto-resetting batched environment."""
@@ -209,24 +210,13 @@ def _reserve(counter: Any, steps: int, target: int) -> bool:
         return True
 
 
-def _next_command(commands: Any, parent: Any) -> Any:
-    """The next target step count from the parent, or None (stop) once the parent is gone: a
-    trainer killed without stopping its workers leaves no process behind."""
-    while parent is None or parent.is_alive():
-        try:
-            return commands.get(timeout=1.0)
-        except queue.Empty:
-            continue
-    return None
-
-
 def worker_main(setup: WorkerSetup, actor: GaussianActor, critic: nn.Module, optimizer: SharedAdam,
                 env_steps: Any, commands: Any, replies: Any) -> None:
     """One A3C worker (a separate process). Waits for a target step count, runs segments until the
-    shared counter reaches it, replies with its statistics, and waits again; `None` ends it, and
-    so does the death of the parent (checked between segments and while waiting)."""
+    shared counter reaches it, replies with its statistics, and waits again; `None` ends it, and so
+    does the end of the parent process."""
+    exit_with_parent()
     torch.set_num_threads(1)
-    parent = mp.parent_process()
     try:
         c = setup.config
         env = setup.env_factory(seed=setup.env_seed)
@@ -238,14 +228,12 @@ def worker_main(setup: WorkerSetup, actor: GaussianActor, critic: nn.Module, opt
         local_params = [*local_actor.parameters(), *local_critic.parameters()]
         rollout = RolloutBuffer(c.n_steps)
         segment_steps = c.n_steps * env.num_envs
-        while (target := _next_command(commands, parent)) is not None:
+        while (target := commands.get()) is not None:
             started = time.time()
             sums: dict[str, float] = {}
             updates, steps, change = 0, 0, 0.0
             episodes: list[dict[str, Any]] = []
             while _reserve(env_steps, segment_steps, target):
-                if parent is not None and not parent.is_alive():
-                    return
                 # theta' <- theta
                 local_actor.load_state_dict(actor.state_dict())
                 local_critic.load_state_dict(critic.state_dict())
@@ -358,7 +346,7 @@ class MAA3C(AlgorithmBase):
         for rank in range(self.num_workers):
             setup = WorkerSetup(rank, self.spec, self.config, self.env_factory,
                                 env_seed=derive_seed(self.seed, 20, rank), noise_seed=derive_seed(self.seed, 21, rank))
-            commands = self._context.Queue()  # (get with a timeout: see _next_command)
+            commands = self._context.SimpleQueue()
             process = self._context.Process(
                 target=worker_main, name=f"maa3c-worker-{rank}", daemon=True,
                 args=(setup, self.actor, self.critic, self.optimizer, self.env_steps, commands, self._replies))

@@ -46,6 +46,7 @@ from samarl.env.config import ConfigError, deep_merge, dotted_to_nested
 from samarl.env.factory import resolve_config
 from samarl.experiments.final_eval import evaluate_run
 from samarl.experiments.runs import CHECKPOINT, EVAL_FINAL, TRAJECTORIES, RunError, read_json, write_json_atomic
+from samarl.processes import exit_with_parent
 from samarl.experiments.train import EVAL_SEED_OFFSET, train
 
 SWEEP_JSON = "sweep.json"
@@ -311,6 +312,7 @@ def _process_context() -> Any:
 
 
 def _worker_main(spec: RunSpec, conn: Connection) -> None:
+    exit_with_parent()  # a killed sweep leaves no run behind; it resumes from the checkpoints
     conn.send(execute_run(spec))
     conn.close()
 
