@@ -59,7 +59,8 @@ from samarl.comms.roles import HEAD, elect_heads, expected_delivery, follower_ra
 from samarl.comms.schedule import Schedule, ScheduleError, aloha_start_times, build_schedule
 from samarl.tensorstate import TensorState
 from samarl.world.obstacles import Obstacles
-from samarl.world.tensorops import batch_last, le
+from samarl.world.tensorops import as_float, batch_last, gt, le
+from samarl.world.tensorops import ge as geq
 
 GLO_REQUEST, GLO_REPLY = int(BeaconType.GLO_REQUEST), int(BeaconType.GLO_REPLY)
 LOC_REQUEST, LOC_REPLY = int(BeaconType.LOC_REQUEST), int(BeaconType.LOC_REPLY)
@@ -299,6 +300,15 @@ class AcousticNetwork(Network):
             bit_length(BeaconType.LOC_REPLY, has_detection=1),
         )
         self._own_cache: tuple[torch.Tensor, torch.Tensor] | None = None  # see _own_slots
+        self._sender_cache: tuple[torch.Tensor, ...] | None = None  # see _senders
+        # Constant tables of the hot paths.
+        self._eye_flat = torch.eye(N, dtype=torch.bool, device=dev).flatten()  # [N * N], topology base
+        self._cluster_mask = self.cluster == torch.arange(C, device=dev).unsqueeze(-1)  # [C, N] AUV n in cluster c
+        self._cluster_member = self._cluster_mask.float()  # [C, N] 0/1
+        self._agent_index = torch.arange(N, device=dev)  # [N]
+        self._envs = torch.arange(num_envs, device=dev).unsqueeze(-1)  # [B, 1]
+        self._nb_row = self._envs * (N * N) + self._agent_index  # [B, N] row (world, node 0, AUV) of [B * N * N]
+        self._fix_row = self._envs * (N * n_targets) + torch.arange(n_targets, device=dev)  # [B, M] (world, AUV 0, target)
         self.state = self._blank(num_envs)
 
     # ------------------------------------------------------------------ state
@@ -388,14 +398,15 @@ class AcousticNetwork(Network):
 
     def _check_heads(self, inp: NetworkInput, t: torch.Tensor, advance: torch.Tensor) -> torch.Tensor:
         """Re-elect where the LC-AUV has been silent too long or is gone. Returns elected [B] bool."""
-        st, N = self.state, self.n_agents
-        member = self.cluster_onehot.bool().unsqueeze(0)  # [1, N, C]
-        head_of = st.head[:, self.cluster]  # [B, N]
-        follower = inp.alive & (head_of != torch.arange(N, device=self.device))  # [B, N]
-        heard = torch.where(follower, st.head_heard_s, torch.full_like(st.head_heard_s, -math.inf))
-        last = torch.where(member, heard.unsqueeze(-1), torch.full_like(heard.unsqueeze(-1), -math.inf)).amax(1)
-        has_follower = (member & follower.unsqueeze(-1)).any(1)  # [B, C]
-        has_member = (member & inp.alive.unsqueeze(-1)).any(1)
+        st = self.state
+        head_of = st.head.index_select(1, self.cluster)  # [B, N]
+        follower = inp.alive & (head_of != self._agent_index)  # [B, N]
+        heard = torch.where(follower, st.head_heard_s, -math.inf)
+        # Per cluster [B, C] (cluster-major, so the reductions run over the AUVs): the latest Loc_Request
+        # a follower heard, and whether it has followers / members (counts of 0/1, exact).
+        last = torch.where(self._cluster_mask, heard.unsqueeze(1), -math.inf).amax(-1)
+        has_follower = (as_float(follower) @ self.cluster_onehot) > 0
+        has_member = (as_float(inp.alive) @ self.cluster_onehot) > 0
         silent = (t.unsqueeze(-1) - last > self.silence_s) & has_follower
         need = advance.unsqueeze(-1) & (silent | ((st.head < 0) & has_member))
         elected = need.any(-1)
@@ -406,37 +417,40 @@ class AcousticNetwork(Network):
 
     def _presumed_alive(self, t: torch.Tensor) -> torch.Tensor:
         """[B, N] bool: the head of i's cluster heard i within silence_cycles cycles (or is i)."""
-        st, N = self.state, self.n_agents
-        head_of = st.head[:, self.cluster]  # [B, N]
-        idx = torch.arange(N, device=self.device)
-        stamp = st.nb_stamp_s[torch.arange(self.num_envs, device=self.device).unsqueeze(-1), head_of.clamp(min=0), idx]
-        return ((t.unsqueeze(-1) - stamp < self.silence_s) | (head_of == idx)) & (head_of >= 0)
+        head_of, row = self._head_rows()
+        return self._presumed(t, head_of, self.state.nb_stamp_s.view(-1).index_select(0, row).view_as(head_of))
+
+    def _head_rows(self) -> tuple[torch.Tensor, torch.Tensor]:
+        """The head of every AUV's cluster [B, N] (-1: none) and the rows (world, head, AUV) of the
+        [B * N * N] neighbour tables, flat [B * N] (head 0 where none)."""
+        head_of = self.state.head.index_select(1, self.cluster)
+        return head_of, (self._nb_row + head_of.clamp(min=0) * self.n_agents).view(-1)
+
+    def _presumed(self, t: torch.Tensor, head_of: torch.Tensor, stamp: torch.Tensor) -> torch.Tensor:
+        return ((t.unsqueeze(-1) - stamp < self.silence_s) | (head_of == self._agent_index)) & (head_of >= 0)
 
     def learns_decision_now(self, alive: torch.Tensor) -> torch.Tensor:
         """Only the LC-AUVs know their own decision before a Loc_Request carries it."""
         return (role_of_agents(self.state.head, self.n_agents) == HEAD) & alive
 
     def head_view(self) -> HeadView:
-        st, N = self.state, self.n_agents
+        st, B, N, M = self.state, self.num_envs, self.n_agents, self.n_targets
         t = st.last_time_s.clamp(min=0.0)
-        b = torch.arange(self.num_envs, device=self.device)
-        idx = torch.arange(N, device=self.device)
-        head_of = st.head[:, self.cluster]  # [B, N]
-        is_head = head_of == idx
-        hc = head_of.clamp(min=0)
-        pos = st.nb_pos[b.unsqueeze(-1), hc, idx]  # [B, N, 3]
-        age = t.unsqueeze(-1) - st.nb_stamp_s[b.unsqueeze(-1), hc, idx]
-        head_of_target = st.head[:, self.target_cluster]  # [B, M]
-        m = torch.arange(self.n_targets, device=self.device)
-        hm = head_of_target.clamp(min=0)
+        head_of, row = self._head_rows()  # [B, N], the head's entry on each member
+        is_head = head_of == self._agent_index
+        pos = st.nb_pos.view(-1, 3).index_select(0, row).view(B, N, 3)
+        stamp = st.nb_stamp_s.view(-1).index_select(0, row).view(B, N)
+        age = t.unsqueeze(-1) - stamp
+        head_of_target = st.head.index_select(1, self.target_cluster)  # [B, M]
+        fix = (self._fix_row + head_of_target.clamp(min=0) * M).view(-1)  # (world, head, target) in [B * N * M]
         return HeadView(
             member_pos=torch.where(is_head.unsqueeze(-1), st.own_pos, pos),
             member_age_s=torch.where(is_head, torch.zeros_like(age), age),
-            member_alive=self._presumed_alive(t),
+            member_alive=self._presumed(t, head_of, stamp),
             head_of_target=head_of_target,
-            fix_pos=st.fix_pos[b.unsqueeze(-1), hm, m],
-            fix_var=st.fix_var[b.unsqueeze(-1), hm, m],
-            fix_age_s=t.unsqueeze(-1) - st.fix_stamp_s[b.unsqueeze(-1), hm, m],
+            fix_pos=st.fix_pos.view(-1, 3).index_select(0, fix).view(B, M, 3),
+            fix_var=st.fix_var.view(-1).index_select(0, fix).view(B, M),
+            fix_age_s=t.unsqueeze(-1) - st.fix_stamp_s.view(-1).index_select(0, fix).view(B, M),
         )
 
     # ------------------------------------------------------------------ content
@@ -459,12 +473,14 @@ class AcousticNetwork(Network):
         ], -1)
         C, P = self.n_clusters, self.P
         flat = self.members.flatten()  # [C * P]
-        target = inp.head_assignment[:, flat].clamp(min=0)  # [B, C * P]
-        est = torch.gather(self._estimates(inp), 1, target.unsqueeze(-1).expand(B, C * P, 8))
-        phase = torch.gather(qz.quantize_ring_phase(inp.head_ring_phase), 1, target)  # [B, C * P]
+        target = inp.head_assignment.index_select(1, flat).clamp(min=0)  # [B, C * P]
+        M = self.n_targets
+        row = (self._envs * M + target).view(-1)  # (world, target) in [B * M] of every member (B = num_envs)
+        est = self._estimates(inp).reshape(B * M, 8).index_select(0, row).view(B, C * P, 8)
+        phase = qz.quantize_ring_phase(inp.head_ring_phase).reshape(-1).index_select(0, row).view(B, C * P)
         task = torch.cat([
-            target.float().unsqueeze(-1), inp.head_ring_slot[:, flat].float().unsqueeze(-1),
-            inp.head_ring_group[:, flat].float().unsqueeze(-1), est, phase.unsqueeze(-1),
+            target.float().unsqueeze(-1), inp.head_ring_slot.index_select(1, flat).float().unsqueeze(-1),
+            inp.head_ring_group.index_select(1, flat).float().unsqueeze(-1), est, phase.unsqueeze(-1),
         ], -1)
         return reply, task.view(B, C, P, TASK_WIDTH)
 
@@ -487,17 +503,17 @@ class AcousticNetwork(Network):
         shift = torch.arange(-1, 2, device=dev).view(1, 1, 3)
         occ = (st.cycle_index.view(B, 1, 1) + shift).float() * self.cycle + st.occ_start_s  # [B, S, 3]
 
-        sender, active = self._senders(inp.alive)  # [B, S]
-        in_step = (occ > (t - self.dt).view(B, 1, 1)) & (occ <= t.view(B, 1, 1)) & (occ >= 0)  # [B, S, 3]
+        alive_all = torch.cat([inp.alive, torch.ones(B, 1, dtype=torch.bool, device=dev)], 1)  # [B, R]
+        sender, active = self._senders(alive_all)  # [B, S]
+        in_step = gt(occ, (t - self.dt).view(B, 1, 1)).mul_(le(occ, t.view(B, 1, 1))).mul_(geq(occ, 0.0))  # [B, S, 3] 0/1
         send_s = (occ * in_step).sum(-1)  # [B, S]
-        fired = in_step.any(-1) & active & advance.unsqueeze(-1)
+        fired = (in_step.sum(-1) > 0) & active & advance.unsqueeze(-1)
 
         pos_all = torch.cat([inp.true_pos, self.usv_pos.expand(B, 1, 3)], 1)  # [B, R, 3]
-        alive_all = torch.cat([inp.alive, torch.ones(B, 1, dtype=torch.bool, device=dev)], 1)  # [B, R]
         reply, task = self._contents(inp)
         # An LC-AUV knows its own current decision without a beacon.
         own = (role_of_agents(st.head, N) == HEAD) & advance.unsqueeze(-1)  # [B, N]
-        mine = torch.gather(task.flatten(1, 2), 1, self._member_slot.expand(B, N).unsqueeze(-1).expand(B, N, TASK_WIDTH))
+        mine = task.flatten(1, 2).index_select(1, self._member_slot)  # [B, N, TASK_WIDTH]
         st.task_target = torch.where(own, mine[..., _T_TARGET].long(), st.task_target)
         st.task_slot = torch.where(own, mine[..., _T_SLOT].long(), st.task_slot)
         st.task_group = torch.where(own, mine[..., _T_GROUP].long(), st.task_group)
@@ -536,10 +552,20 @@ class AcousticNetwork(Network):
             naive_bits=naive_broadcast_bits(inp.alive, inp.det_valid, self.cycle, self.dt) * advance,
         )
 
-    def _senders(self, alive: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        """Sender node of every slot under the current roles, [B, S] long, and whether it sends."""
-        st, B, N = self.state, self.num_envs, self.n_agents
-        head = st.head[:, self.slot_cluster]  # [B, S]
+    def _senders(self, alive_all: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """Sender node of every slot under the current roles, [B, S] long, and whether it sends
+        (alive_all [B, R]: the AUVs alive and the USV-GC).
+
+        The senders and their slots follow from the heads alone: kept, as `_own_slots`, until
+        `state.head` changes; only the senders' being alive is read every step."""
+        head, cached = self.state.head, self._sender_cache
+        if cached is None or not torch.equal(cached[0], head):
+            cached = self._sender_cache = (head.clone(), *self._build_senders())
+        _, sender, ok, node = cached
+        return sender, ok & alive_all.view(-1).index_select(0, node).view_as(ok)
+
+    def _build_senders(self) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        head = self.state.head[:, self.slot_cluster]  # [B, S]
         head_place = self.member_index[head.clamp(min=0)]
         place = self.slot_rank + (self.slot_rank >= head_place).long()  # followers skip the head's place
         size = self.cluster_size[self.slot_cluster]
@@ -549,8 +575,9 @@ class AcousticNetwork(Network):
             kind == GLO_REQUEST, torch.full_like(head, self.usv), torch.where(kind == LOC_REPLY, follower, head)
         )
         ok = self.slot_valid & torch.where(kind == LOC_REPLY, place < size, head >= 0)
-        alive_all = torch.cat([alive, torch.ones(B, 1, dtype=torch.bool, device=self.device)], 1)
-        return sender.clamp(min=0), ok & torch.gather(alive_all, 1, sender.clamp(min=0))
+        sender = sender.clamp(min=0)
+        node = (self._envs * self.R + sender).view(-1)  # (world, sender) in [B * R]
+        return sender, ok, node
 
     def _own_slots(self) -> torch.Tensor:
         """The slots every node transmits in, [B, R, J] long (-1: none): an LC-AUV its Loc_Request
@@ -762,77 +789,126 @@ class AcousticNetwork(Network):
 
     def _receive(self, t: torch.Tensor, advance: torch.Tensor):
         """Apply the packets whose reception ends in this step. Returns topology [B, N, N],
-        reception [B, N] and the received information on every AUV's target ([B, N, 3, 3], [B, N, 3], [B, N])."""
-        st, B, N, M, dev = self.state, self.num_envs, self.n_agents, self.n_targets, self.device
-        window = (st.buf_complete_s > (t - self.dt).view(B, 1, 1)) & (st.buf_complete_s <= t.view(B, 1, 1))
-        due = st.buf_delivered & window & advance.view(B, 1, 1)  # [B, S, R]
-        db, ds, dr = due.nonzero(as_tuple=True)
-        kind = self.slot_kind[ds]
-        dsnd = st.buf_sender[db, ds]
-        dstamp = st.buf_send_s[db, ds]
-        dc = self.slot_cluster[ds]
-        to_agent = dr < N
-        dr_agent = dr.clamp(max=N - 1)
+        reception [B, N] and the received information on every AUV's target ([B, N, 3, 3], [B, N, 3], [B, N]).
 
+        Works on the packets (world, slot) with a due reception: each group of receptions
+        (Loc_Request to its cluster, Loc_Reply / Loc_Request to the AUVs, ...) is a `nonzero` of its
+        packets' due rows, the same receptions in the same (world, slot, receiver) order as the
+        whole [B, S, R] table's, and a packet's content and weights are computed once, with the same
+        float operations. So every write (last one wins) and every sum (in index order, from 0) is
+        that of a pass over all receptions; receptions left out of a sum add exact zeros (0 * a
+        finite value; a packet with a non-finite one keeps them all).
+        """
+        st, B, N, M, dev = self.state, self.num_envs, self.n_agents, self.n_targets, self.device
+        S, R, C, W = self.S, self.R, self.n_clusters, REPLY_WIDTH
+        bc = st.buf_complete_s
+        after = torch.where(advance, t - self.dt, math.inf).view(B, 1, 1)  # a world that does not advance: none due
+        due = gt(bc, after).mul_(le(bc, t.view(B, 1, 1))).mul_(as_float(st.buf_delivered)).view(B * S, R)  # 0/1
+        pk = due.sum(-1).nonzero().squeeze(-1)  # [P] packets b * S + s with a due reception, ascending
+        p_slot = pk % S
+        p_b = pk // S
+        p_kind = self.slot_kind.index_select(0, p_slot)
+        p_snd = st.buf_sender.view(B * S).index_select(0, pk)
+        p_stamp = st.buf_send_s.view(B * S).index_select(0, pk)
+        p_bc = p_b * C + self.slot_cluster.index_select(0, p_slot)  # [P] (world, cluster) in [B * C]
+        due_agents = due[:, :N]
+
+        def receptions(sel: torch.Tensor, mask: torch.Tensor | None = None):
+            """The due receptions among the AUVs (times `mask` [len(sel), N]) of the packets `sel`
+            (indices into pk), in (world, slot, receiver) order: packet (index into pk, into sel), receiver."""
+            rows = due_agents.index_select(0, pk.index_select(0, sel))
+            j, r = (rows if mask is None else rows.mul_(mask)).nonzero(as_tuple=True)
+            return sel.index_select(0, j), j, r
+
+        take = lambda x, i: x.index_select(0, i)  # noqa: E731
+        is_req, is_rep = p_kind == LOC_REQUEST, p_kind == LOC_REPLY
         # Loc_Request: its cluster's members take their Local_task and learn who the head is.
-        m = ((kind == LOC_REQUEST) & to_agent & (self.node_cluster[dr] == dc)).nonzero(as_tuple=True)[0]
-        b1, r1, s1 = db[m], dr[m], dsnd[m]
-        row = st.buf_task[b1, dc[m], self.member_index[r1]]  # [m, TASK_WIDTH]
-        st.task_target[b1, r1] = row[:, _T_TARGET].long()
-        st.task_slot[b1, r1] = row[:, _T_SLOT].long()
-        st.task_group[b1, r1] = row[:, _T_GROUP].long()
-        st.task_phase[b1, r1] = row[:, _T_PHASE]
+        q = is_req.nonzero().squeeze(-1)
+        j1, _, r1 = receptions(q, take(self._cluster_member, take(self.slot_cluster, take(p_slot, q))))
+        row = take(st.buf_task.view(B * C * self.P, TASK_WIDTH), take(p_bc, j1) * self.P + take(self.member_index, r1))
+        b1 = take(p_b, j1)
+        k1 = b1 * N + r1  # distinct: an AUV hears one Loc_Request slot of its cluster
+        stamp1 = take(p_stamp, j1)
+        st.task_target.view(B * N).scatter_(0, k1, row[:, _T_TARGET].long())
+        st.task_slot.view(B * N).scatter_(0, k1, row[:, _T_SLOT].long())
+        st.task_group.view(B * N).scatter_(0, k1, row[:, _T_GROUP].long())
+        st.task_phase.view(B * N).scatter_(0, k1, row[:, _T_PHASE])
         est = row[:, _T_EST].clone()
-        est[:, 7] = est[:, 7] + (t[b1] - dstamp[m])  # the estimate aged on its way
-        st.task_est[b1, r1] = est
-        st.known_head[b1, r1] = s1
-        from_head = s1 == st.head[b1, dc[m]]
-        st.head_heard_s[b1, r1] = torch.where(from_head, dstamp[m], st.head_heard_s[b1, r1])
+        est[:, 7] = est[:, 7] + (take(t, b1) - stamp1)  # the estimate aged on its way
+        st.task_est.view(B * N, 8).index_copy_(0, k1, est)
+        s1 = take(p_snd, j1)
+        st.known_head.view(B * N).scatter_(0, k1, s1)
+        from_head = s1 == take(st.head.view(B * C), take(p_bc, j1))
+        heard = st.head_heard_s.view(B * N)
+        heard.scatter_(0, k1, torch.where(from_head, stamp1, take(heard, k1)))
 
         # Loc_Reply, and Loc_Request with the head's own AUV_state: every AUV that decoded one
         # updates its neighbour table.
-        m_nb = (((kind == LOC_REPLY) | (kind == LOC_REQUEST)) & to_agent).nonzero(as_tuple=True)[0]
-        bn, rn, sn = db[m_nb], dr[m_nb], dsnd[m_nb]
-        sent_state = st.buf_reply[bn, ds[m_nb]]  # [m_nb, REPLY_WIDTH]
-        st.nb_pos[bn, rn, sn] = sent_state[:, _R_POS]
-        st.nb_vel[bn, rn, sn] = sent_state[:, _R_VEL]
-        st.nb_stamp_s[bn, rn, sn] = dstamp[m_nb]
-        st.nb_known[bn, rn, sn] = True
+        nb = (is_req | is_rep).nonzero().squeeze(-1)
+        _, ln, rn = receptions(nb)
+        sent = take(st.buf_reply.view(B * S, W), take(pk, nb))  # [P_nb, REPLY_WIDTH]
+        base = take(p_b * (N * N) + p_snd, nb)  # (world, receiver 0, sender) in [B * N * N]
+        kn = take(base, ln) + rn * N  # [m_nb] (world, receiver, sender)
+        k3 = kn.unsqueeze(-1).expand(-1, 3)
+        # scatter_ writes each column in index order (the last write of a repeated row wins)
+        st.nb_pos.view(B * N * N, 3).scatter_(0, k3, take(sent[:, _R_POS].contiguous(), ln))
+        st.nb_vel.view(B * N * N, 3).scatter_(0, k3, take(sent[:, _R_VEL].contiguous(), ln))
+        st.nb_stamp_s.view(B * N * N).scatter_(0, kn, take(take(p_stamp, nb), ln))
+        st.nb_known.view(B * N * N).index_fill_(0, kn, True)
         # Loc_Reply: the sender's detection, fused where it is of the receiver's target, and kept
-        # as the receiver's latest fix of that target.
-        m2 = ((kind == LOC_REPLY) & to_agent).nonzero(as_tuple=True)[0]
-        b2, r2, stamp2 = db[m2], dr[m2], dstamp[m2]
-        content = st.buf_reply[b2, ds[m2]]  # [m2, REPLY_WIDTH]
+        # as the receiver's latest fix of that target. Content and weights once per packet.
+        rep = is_rep.nonzero().squeeze(-1)
+        content = take(st.buf_reply.view(B * S, W), take(pk, rep))  # [P_rep, REPLY_WIDTH]
         det = content[:, _R_VALID] > 0.5
         target = content[:, _R_TARGET].long()
         info_k = content[:, _R_INFO].unflatten(-1, (3, 3))
         z = content[:, _R_Z]
         vec_k = (info_k @ z.unsqueeze(-1)).squeeze(-1)
-        # Information-form fusion of independent measurements (Bar-Shalom et al. 2001, ch. 7).
-        use = (det & (target == st.task_target[b2, r2])).float()
-        info = torch.zeros(B, N, 3, 3, device=dev).index_put_((b2, r2), info_k * use[:, None, None], accumulate=True)
-        vec = torch.zeros(B, N, 3, device=dev).index_put_((b2, r2), vec_k * use[:, None], accumulate=True)
-        count = torch.zeros(B, N, device=dev).index_put_((b2, r2), use, accumulate=True)
-        # Latest fix of each target: inverse-variance mean of the detections decoded in this step.
         w = det.float() * torch.diagonal(info_k, dim1=-2, dim2=-1).sum(-1) / 3.0
-        key = (b2 * N + r2) * M + target
-        w_sum = torch.zeros(B * N * M, device=dev).index_add_(0, key, w)
-        wz_sum = torch.zeros(B * N * M, 3, device=dev).index_add_(0, key, w.unsqueeze(-1) * z)
-        newest = torch.full((B * N * M,), -math.inf, device=dev).scatter_reduce(
-            0, key, torch.where(det, stamp2, torch.full_like(stamp2, -math.inf)), "amax"
-        )
-        got = (w_sum > 0).view(B, N, M)
-        st.fix_pos = torch.where(got.unsqueeze(-1), (wz_sum / w_sum.clamp(min=1e-12).unsqueeze(-1)).view(B, N, M, 3), st.fix_pos)
-        st.fix_var = torch.where(got, (1.0 / w_sum.clamp(min=1e-12)).view(B, N, M), st.fix_var)
-        st.fix_stamp_s = torch.where(got, newest.view(B, N, M), st.fix_stamp_s)
+        wz = w.unsqueeze(-1) * z
+        stamp_det = torch.where(det, take(p_stamp, rep), -math.inf)
+        # Without a detection, a packet adds 0 * (finite value) everywhere, unless a value is not
+        # finite (then so is their sum; a sum that overflows only keeps a few more).
+        odd = ~torch.isfinite(content[:, _R_INFO].sum(-1) + vec_k.sum(-1) + w + wz.sum(-1))  # [P_rep]
+        sel = (det | odd).nonzero().squeeze(-1)
+        g2, l2, r2 = receptions(take(rep, sel))
+        j2 = take(sel, l2)  # row in content
+        k2 = take(p_b, g2) * N + r2
+        det2, target2 = take(det, j2), take(target, j2)
+        # Information-form fusion of independent measurements (Bar-Shalom et al. 2001, ch. 7).
+        use = det2 & (target2 == take(st.task_target.view(B * N), k2))
+        f = (use | take(odd, j2)).nonzero().squeeze(-1)
+        kf, jf, use_f = take(k2, f), take(j2, f), take(use, f).float()
+        info = torch.zeros(B * N, 3, 3, device=dev)
+        info.index_put_((kf,), take(info_k, jf) * use_f[:, None, None], accumulate=True)
+        vec = torch.zeros(B * N, 3, device=dev).index_put_((kf,), take(vec_k, jf) * use_f[:, None], accumulate=True)
+        valid = torch.zeros(B * N, dtype=torch.bool, device=dev)
+        valid.index_fill_(0, take(kf, use_f.nonzero().squeeze(-1)), True)  # = count of detections used > 0
+        # Latest fix of each target: inverse-variance mean of the detections decoded in this step.
+        key = k2 * M + target2
+        w_sum = torch.zeros(B * N * M, device=dev).index_add_(0, key, take(w, j2))
+        wz_sum = torch.zeros(B * N * M, 3, device=dev)
+        wz2 = take(wz, j2)
+        for c in range(3):  # a column's sum is that of the [.., 3] index_add_: in index order
+            wz_sum[:, c].index_add_(0, key, wz2[:, c])
+        newest = torch.full((B * N * M,), -math.inf, device=dev).scatter_reduce(0, key, take(stamp_det, j2), "amax")
+        got = (w_sum > 0).nonzero().squeeze(-1)  # the (world, AUV, target) with a new fix
+        ws = take(w_sum, got).clamp(min=1e-12)
+        st.fix_pos.view(B * N * M, 3).index_copy_(0, got, take(wz_sum, got) / ws.unsqueeze(-1))
+        st.fix_var.view(B * N * M).scatter_(0, got, 1.0 / ws)
+        st.fix_stamp_s.view(B * N * M).scatter_(0, got, take(newest, got))
 
-        reception = torch.zeros(B, N, dtype=torch.bool, device=dev)
-        at_head = ((kind == LOC_REPLY) & (dr == st.head[db, dc])).nonzero(as_tuple=True)[0]
-        reception[db[at_head], dsnd[at_head]] = True
-        topology = torch.eye(N, dtype=torch.bool, device=dev).repeat(B, 1, 1)
-        a = (to_agent & (dsnd < N)).nonzero(as_tuple=True)[0]
-        topology[db[a], dr_agent[a], dsnd[a]] = True
-        return topology, reception, info, vec, count > 0
+        # The head heard a Loc_Reply: its sender's reception.
+        h = take(st.head.view(B * C), take(p_bc, rep))  # [P_rep] head of the packet's cluster (-1: none)
+        heard_by_head = take(due.view(-1), take(pk, rep) * R + h.clamp(min=0)) * as_float(h >= 0)
+        at_head = take(rep, heard_by_head.nonzero().squeeze(-1))
+        reception = torch.zeros(B * N, dtype=torch.bool, device=dev)
+        reception.index_fill_(0, take(p_b, at_head) * N + take(p_snd, at_head), True)
+        # Topology: who decoded a packet of which AUV in this step (and every AUV itself).
+        ja, _, ra = receptions(((p_snd < N) & ~(is_req | is_rep)).nonzero().squeeze(-1))  # the AUVs' other packets
+        topology = self._eye_flat.repeat(B).index_fill_(0, kn, True)
+        topology.index_fill_(0, (take(p_b, ja) * N + ra) * N + take(p_snd, ja), True)
+        return topology.view(B, N, N), reception.view(B, N), info.view(B, N, 3, 3), vec.view(B, N, 3), valid.view(B, N)
 
     # ------------------------------------------------------------------ accounting
     def traffic(self, env_ids: torch.Tensor | None = None) -> dict[str, dict[str, float]]:

@@ -22,6 +22,7 @@ import torch
 from samarl.comms.config import ChannelConfig
 from samarl.tensorstate import TensorState
 from samarl.world.acoustics import band_noise_level_db, mackenzie_sound_speed_m_s, thorp_absorption_db_per_km
+from samarl.world.tensorops import le
 
 REFERENCE_RANGE_M = 1.0  # SL is referred to 1 m; closer than that TL is taken as 0 dB
 
@@ -35,7 +36,18 @@ def sound_speed_m_s(cfg: ChannelConfig) -> float:
     """c [m/s]: Mackenzie (1981) at the configured water, or the fixed value."""
     if cfg.sound_speed == "fixed":
         return cfg.fixed_sound_speed_m_s
-    return float(mackenzie_sound_speed_m_s(cfg.water_temperature_c, cfg.salinity_ppt, cfg.sound_speed_depth_m))
+    return _mackenzie(cfg.water_temperature_c, cfg.salinity_ppt, cfg.sound_speed_depth_m)
+
+
+@functools.lru_cache(maxsize=64)
+def _mackenzie(temperature_c: float, salinity_ppt: float, depth_m: float) -> float:
+    # Cached, as _band_noise: a function of the configuration, needed every step.
+    return float(mackenzie_sound_speed_m_s(temperature_c, salinity_ppt, depth_m))
+
+
+@functools.lru_cache(maxsize=64)
+def _thorp(carrier_khz: float) -> float:
+    return float(thorp_absorption_db_per_km(carrier_khz))
 
 
 def propagation_delay_s(distance_m: torch.Tensor, cfg: ChannelConfig) -> torch.Tensor:
@@ -46,7 +58,7 @@ def propagation_delay_s(distance_m: torch.Tensor, cfg: ChannelConfig) -> torch.T
 def transmission_loss_db(distance_m: torch.Tensor, cfg: ChannelConfig) -> torch.Tensor:
     """TL = k 10 log10(d) + (d / 1000) a(f) [dB], Thorp's a(f) in dB/km (Urick 1983; Stojanovic 2007)."""
     d = distance_m.clamp_min(REFERENCE_RANGE_M)
-    alpha = float(thorp_absorption_db_per_km(cfg.carrier_khz))
+    alpha = _thorp(cfg.carrier_khz)
     return cfg.spreading_factor * 10.0 * torch.log10(d) + d / 1000.0 * alpha
 
 
@@ -123,9 +135,27 @@ def packet_success_probability(
     ebn0 = effective_ebn0(distance_m, cfg, burst_psd_db)
     if fading_gain is not None:
         ebn0 = ebn0 * fading_gain
-    ber = bit_error_rate(ebn0, cfg.modulation)
     bits_t = torch.as_tensor(bits, dtype=ebn0.dtype, device=ebn0.device)
+    if cfg.modulation == "bpsk" and ebn0.dtype == torch.float32 and ebn0.device.type == "cpu":
+        if bool(((bits_t >= 0) & (bits_t <= _SURE_BITS)).all()):
+            return _bpsk_success(ebn0, bits_t)
+    ber = bit_error_rate(ebn0, cfg.modulation)
     return torch.exp(bits_t * torch.log1p(-ber))  # (1 - BER)^bits without underflow of 1 - BER
+
+
+# BPSK on CPU, float32, 0 <= bits <= _SURE_BITS: where BER <= _SURE_BER (every root = sqrt(Eb/N0) above
+# _SURE_ROOT among them) the formula gives exactly 1.0. Checked on every such float32 through torch's
+# kernels (body and tail): 0.5 erfc(r > 8) <= 5.7e-30, |log1p(-BER)| <= 8.9e-16, so |bits log1p(-BER)|
+# <= 8.9e-10, whose exp is 1.0. Those links take 1.0 and skip the subnormals that make erfc, log1p
+# and exp slow; every other link gets the same operations on the same values.
+_SURE_ROOT, _SURE_BER, _SURE_BITS = 8.0, 2.0**-50, 1e6
+
+
+def _bpsk_success(ebn0: torch.Tensor, bits_t: torch.Tensor) -> torch.Tensor:
+    ber = 0.5 * torch.erfc(torch.sqrt(ebn0).clamp(max=_SURE_ROOT))  # unchanged wherever root <= _SURE_ROOT
+    sure = le(ber, _SURE_BER)  # 0/1
+    p = torch.exp(bits_t * torch.log1p(ber * (sure - 1.0)))  # log1p(-BER), and log1p(0) where sure
+    return torch.lerp(p, torch.ones_like(p), sure)  # p in [0, 1] or NaN: exactly p or 1.0
 
 
 def sample_fading_gain(
@@ -171,7 +201,8 @@ def step_gilbert_elliott(state: GilbertElliottState, cfg: ChannelConfig, generat
     """One packet later: good -> bad with p_gb, bad -> good with p_bg."""
     p_gb, p_bg = gilbert_elliott_rates(cfg)
     u = _rand(state.bad.shape, generator, state.bad.device)
-    return GilbertElliottState(bad=torch.where(state.bad, u >= p_bg, u < p_gb))
+    bad = state.bad
+    return GilbertElliottState(bad=(bad & (u >= p_bg)) | (~bad & (u < p_gb)))  # torch.where(bad, ., .), in bool ops
 
 
 def sample_delivery(
