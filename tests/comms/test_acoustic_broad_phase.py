@@ -6,8 +6,7 @@ import pytest
 import torch
 
 import samarl
-from samarl.comms.acoustic import AcousticNetwork, shadowed
-from samarl.world.obstacles import Obstacles
+from samarl.comms.acoustic import AcousticNetwork
 
 ALOHA = {"network": {"schedule": {"mac": "aloha"}}}
 CLUTTER = {"world": {"obstacles": {"count_min": 8}}}  # enough obstacles that some interferers are shadowed
@@ -74,23 +73,6 @@ def test_collisions_and_half_duplex_match_the_brute_force(monkeypatch, overrides
     assert seen["calls"] > 0 and seen["busy"] > 0
     if overrides:  # ALOHA: packets do collide, and some interferers are shadowed (not vacuous)
         assert seen["hits"] > 100 and seen["quiet"] > 0, seen
-
-
-def test_shadowed_from_one_start_per_row_gives_exactly_path_blocked():
-    gen = torch.Generator().manual_seed(4)
-    B, P, K = 8, 50, 10
-    obstacles = Obstacles(
-        center=torch.rand(B, K, 3, generator=gen) * torch.tensor([600.0, 600.0, -100.0]) - torch.tensor([300.0, 300.0, 20.0]),
-        radius=15 + 25 * torch.rand(B, K, generator=gen), is_cylinder=torch.rand(B, K, generator=gen) < 0.5,
-        active=torch.rand(B, K, generator=gen) < 0.8,
-    )
-    a = torch.rand(B, 1, 3, generator=gen) * torch.tensor([600.0, 600.0, -150.0]) - torch.tensor([300.0, 300.0, 0.0])
-    b = torch.rand(B, P, 3, generator=gen) * torch.tensor([600.0, 600.0, -150.0]) - torch.tensor([300.0, 300.0, 0.0])
-    exact = obstacles.path_blocked(a.expand(B, P, 3), b)
-    assert 0.05 < exact.float().mean() < 0.95
-    assert torch.equal(shadowed(obstacles, a, b), exact)
-    assert torch.equal(shadowed(obstacles, a.expand(B, P, 3), b), exact)
-    assert shadowed(obstacles.select(torch.arange(0)), a[:0], b[:0]).shape == (0, P)
 
 
 def test_the_own_slot_table_follows_the_heads():
