@@ -103,7 +103,7 @@ def reshape_batch(t: torch.Tensor, *batch: int, k: int = 1) -> torch.Tensor:
 
 def reverse_dims(t: torch.Tensor) -> torch.Tensor:
     """`t` with the order of its dims reversed (a view; its own inverse): [B, P, K] <-> [K, P, B]."""
-    return t.permute(*range(t.dim() - 1, -1, -1))
+    return t.permute(tuple(range(t.dim() - 1, -1, -1)))  # a tuple: torch._dynamo mis-traces permute(*range)
 
 
 def batch_last(t: torch.Tensor) -> torch.Tensor:
