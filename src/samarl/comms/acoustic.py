@@ -607,23 +607,31 @@ class AcousticNetwork(Network):
         Returns bits sent per node [B, R] and the packets delivered / expected at their addressees [B].
         """
         st, B, N, R, dev = self.state, self.num_envs, self.n_agents, self.R, self.device
+        S, C, W = self.S, self.n_clusters, REPLY_WIDTH
         fb, fs = fired.nonzero(as_tuple=True)  # [K] the packets of this step
         K = fb.shape[0]
-        snd = sender[fb, fs]  # [K]
-        kind = self.slot_kind[fs]
-        c_k = self.slot_cluster[fs]
+        # Gathers and scatters by flat rows of viewed tensors (index_select / index_copy_ on
+        # b * S + s and the like): the same elements as t[fb, fs], at a fraction of the cost.
+        take = lambda x, i: x.index_select(0, i)  # noqa: E731
+        slot_row = fb * S + fs  # [K] (world, slot) in [B * S], distinct
+        snd = take(sender.reshape(B * S), slot_row)  # [K]
+        snd_agent = snd.clamp(max=N - 1)
+        key = fb * R + snd  # [K] (world, sender) in [B * R]
+        kind = take(self.slot_kind, fs)
+        c_k = take(self.slot_cluster, fs)
         rid = torch.arange(R, device=dev)
-        rx = pos_all[fb]  # [K, R, 3]
-        tx = pos_all[fb, snd]  # [K, 3]
+        rx = take(pos_all, fb)  # [K, R, 3]
+        tx = take(pos_all.view(B * R, 3), key)  # [K, 3]
         dist = (rx - tx.unsqueeze(1)).norm(dim=-1)  # [K, R]
-        with_detection = reply[fb, snd.clamp(max=N - 1), _R_VALID] > 0.5
+        sent_reply = take(reply.view(B * N, W), fb * N + snd_agent)  # [K, REPLY_WIDTH]
+        with_detection = sent_reply[:, _R_VALID] > 0.5
         bits = torch.where(
             kind == LOC_REPLY,
             torch.where(with_detection, self.reply_bits[1], self.reply_bits[0]),
-            self.slot_bits[fs].long(),
+            take(self.slot_bits, fs).long(),
         )  # [K] exact length of each packet on the air
         airtime = bits.float() / self.channel.bit_rate_bps
-        stamp = qz.quantize_timestamp(send_s[fb, fs])  # header timestamp, 1 ms
+        stamp = qz.quantize_timestamp(take(send_s.reshape(B * S), slot_row))  # header timestamp, 1 ms
         arrive = stamp.unsqueeze(-1) + dist / self.sound_speed  # [K, R] delay d / c
         done = arrive + airtime.unsqueeze(-1)  # reception ends
 
@@ -636,33 +644,35 @@ class AcousticNetwork(Network):
         # Collisions: another packet of the band (previous, this or next cycle) overlaps at the receiver.
         hits = self._collision_hits(inp.obstacles, fb, fs, snd, occ, sender, active, pos_all, rx, dist, arrive, done, blocked)
 
-        ge_rows = GilbertElliottState(bad=st.ge.bad[fb, snd])  # [K, R] burst state of the sender's links
+        ge_rows = GilbertElliottState(bad=take(st.ge.bad.view(B * R, R), key))  # [K, R] burst state of the sender's links
         delivered, _, ge_new = sample_delivery(
             dist, bits.unsqueeze(-1), self.channel, self.generator, blocked=blocked, receiver_transmitting=busy,
             ge_state=ge_rows,
         )
-        listening = alive_all[fb] & (rid != snd.unsqueeze(-1))  # [K, R]
+        listening = take(alive_all, fb) & (rid != snd.unsqueeze(-1))  # [K, R]
         delivered = delivered & (hits == 0) & listening
         overlapped = (hits > 0) | (busy & self.channel.half_duplex)
         # Burst states back, one row per (world, sender): the last of its packets this step.
-        key = fb * R + snd
         order = torch.arange(K, device=dev)
         winner = torch.full((B * R,), -1, dtype=torch.long, device=dev).scatter_reduce(0, key, order, "amax")
-        keep = winner[key] == order
-        st.ge.bad.view(B * R, R)[key[keep]] = ge_new.bad[keep]
+        last = (take(winner, key) == order).nonzero().squeeze(-1)
+        st.ge.bad.view(B * R, R).index_copy_(0, take(key, last), take(ge_new.bad, last))  # rows distinct
 
-        st.buf_delivered[fb, fs] = delivered
-        st.buf_complete_s[fb, fs] = done
-        st.buf_send_s[fb, fs] = stamp
-        st.buf_sender[fb, fs] = snd
-        st.buf_reply[fb, fs] = reply[fb, snd.clamp(max=N - 1)]
-        lk = (kind == LOC_REQUEST).nonzero(as_tuple=True)[0]
-        st.buf_task[fb[lk], c_k[lk]] = task[fb[lk], c_k[lk]]
+        # The packets' rows (world, slot) are distinct, so index_copy_ writes what t[fb, fs] = v does.
+        st.buf_delivered.view(B * S, R).index_copy_(0, slot_row, delivered)
+        st.buf_complete_s.view(B * S, R).index_copy_(0, slot_row, done)
+        st.buf_send_s.view(B * S).index_copy_(0, slot_row, stamp)
+        st.buf_sender.view(B * S).index_copy_(0, slot_row, snd)
+        st.buf_reply.view(B * S, W).index_copy_(0, slot_row, sent_reply)
+        lk = (kind == LOC_REQUEST).nonzero().squeeze(-1)
+        task_row = take(fb, lk) * C + take(c_k, lk)  # (world, cluster) in [B * C]: one Loc_Request slot per band
+        task_flat = task.reshape(B * C, self.P * TASK_WIDTH)
+        st.buf_task.view(B * C, self.P * TASK_WIDTH).index_copy_(0, task_row, take(task_flat, task_row))
 
         # Accounting: addressee of each packet (a Loc_Reply goes to the head its sender knows), and
         # who overheard a Loc_Reply.
-        head_k = st.head[fb, c_k]
-        to_head = torch.where(kind == LOC_REPLY, st.known_head[fb, snd.clamp(max=N - 1)], head_k)  # [K]
+        head_k = take(st.head.view(B * C), fb * C + c_k)
+        to_head = torch.where(kind == LOC_REPLY, take(st.known_head.view(B * N), fb * N + snd_agent), head_k)  # [K]
         addressee = torch.where(
             (kind == GLO_REQUEST).unsqueeze(-1) | (kind == LOC_REPLY).unsqueeze(-1), rid == to_head.unsqueeze(-1),
             torch.where(
@@ -673,7 +683,7 @@ class AcousticNetwork(Network):
         latency = done - stamp.unsqueeze(-1)
         overheard = listening & ~addressee & (rid < N) & (kind == LOC_REPLY).unsqueeze(-1)
         got_over = delivered & overheard
-        cls = self.class_of_kind[kind]
+        cls = take(self.class_of_kind, kind)
         L = len(LINK_CLASSES)
         def tally_rows(expected: torch.Tensor, got: torch.Tensor, packets: float) -> torch.Tensor:
             return torch.stack([
