@@ -139,6 +139,11 @@ def band_schedules(
     return band, schedules
 
 
+def take(x: torch.Tensor, index: torch.Tensor) -> torch.Tensor:
+    """x[index] along dim 0 by `index_select`, about 4x faster than advanced indexing on the CPU."""
+    return x.index_select(0, index)
+
+
 def shadowed(obstacles: Obstacles, a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
     """`obstacles.path_blocked(a, b)` for segments a -> b ([S, P, 3], row s in world s), with a broad phase.
 
@@ -299,8 +304,7 @@ class AcousticNetwork(Network):
             bit_length(BeaconType.LOC_REPLY, has_detection=0),
             bit_length(BeaconType.LOC_REPLY, has_detection=1),
         )
-        self._own_cache: tuple[torch.Tensor, torch.Tensor] | None = None  # see _own_slots
-        self._sender_cache: tuple[torch.Tensor, ...] | None = None  # see _senders
+        self._role_cache: tuple[torch.Tensor, ...] | None = None  # see _role_tables
         # Constant tables of the hot paths.
         self._eye_flat = torch.eye(N, dtype=torch.bool, device=dev).flatten()  # [N * N], topology base
         self._cluster_mask = self.cluster == torch.arange(C, device=dev).unsqueeze(-1)  # [C, N] AUV n in cluster c
@@ -552,16 +556,20 @@ class AcousticNetwork(Network):
             naive_bits=naive_broadcast_bits(inp.alive, inp.det_valid, self.cycle, self.dt) * advance,
         )
 
+    def _role_tables(self) -> tuple[torch.Tensor, ...]:
+        """The tables that follow from the heads alone, which change only at an election: the
+        senders (`_build_senders`) and every node's own slots (`_build_own_slots`). Kept until
+        `state.head` differs from the heads they were built for."""
+        head, cached = self.state.head, self._role_cache
+        if cached is None or not torch.equal(cached[0], head):
+            cached = self._role_cache = (head.clone(), *self._build_senders(), self._build_own_slots())
+        return cached[1:]
+
     def _senders(self, alive_all: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """Sender node of every slot under the current roles, [B, S] long, and whether it sends
-        (alive_all [B, R]: the AUVs alive and the USV-GC).
-
-        The senders and their slots follow from the heads alone: kept, as `_own_slots`, until
-        `state.head` changes; only the senders' being alive is read every step."""
-        head, cached = self.state.head, self._sender_cache
-        if cached is None or not torch.equal(cached[0], head):
-            cached = self._sender_cache = (head.clone(), *self._build_senders())
-        _, sender, ok, node = cached
+        (alive_all [B, R]: the AUVs alive and the USV-GC); only the senders' being alive is read
+        every step (`_role_tables`)."""
+        sender, ok, node, _ = self._role_tables()
         return sender, ok & alive_all.view(-1).index_select(0, node).view_as(ok)
 
     def _build_senders(self) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
@@ -581,14 +589,8 @@ class AcousticNetwork(Network):
 
     def _own_slots(self) -> torch.Tensor:
         """The slots every node transmits in, [B, R, J] long (-1: none): an LC-AUV its Loc_Request
-        and Glo_Reply, a follower its Loc_Reply, the USV-GC every band's Glo_Request.
-
-        They follow from the heads alone, which change only at an election: the table is kept
-        until `state.head` differs from the heads it was built for."""
-        head, cached = self.state.head, self._own_cache
-        if cached is None or not torch.equal(cached[0], head):
-            cached = self._own_cache = (head.clone(), self._build_own_slots())
-        return cached[1]
+        and Glo_Reply, a follower its Loc_Reply, the USV-GC every band's Glo_Request (`_role_tables`)."""
+        return self._role_tables()[3]
 
     def _build_own_slots(self) -> torch.Tensor:
         st, B, N = self.state, self.num_envs, self.n_agents
@@ -612,7 +614,6 @@ class AcousticNetwork(Network):
         K = fb.shape[0]
         # Gathers and scatters by flat rows of viewed tensors (index_select / index_copy_ on
         # b * S + s and the like): the same elements as t[fb, fs], at a fraction of the cost.
-        take = lambda x, i: x.index_select(0, i)  # noqa: E731
         slot_row = fb * S + fs  # [K] (world, slot) in [B * S], distinct
         snd = take(sender.reshape(B * S), slot_row)  # [K]
         snd_agent = snd.clamp(max=N - 1)
@@ -830,7 +831,6 @@ class AcousticNetwork(Network):
             j, r = (rows if mask is None else rows.mul_(mask)).nonzero(as_tuple=True)
             return sel.index_select(0, j), j, r
 
-        take = lambda x, i: x.index_select(0, i)  # noqa: E731
         is_req, is_rep = p_kind == LOC_REQUEST, p_kind == LOC_REPLY
         # Loc_Request: its cluster's members take their Local_task and learn who the head is.
         q = is_req.nonzero().squeeze(-1)
