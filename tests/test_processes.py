@@ -28,16 +28,7 @@ if __name__ == "__main__":
 """
 
 
-def running(pid: int) -> bool:
-    """The process exists and has not ended (a zombie has ended)."""
-    try:
-        with open(f"/proc/{pid}/stat") as f:
-            return f.read().rsplit(")", 1)[1].split()[0] != "Z"
-    except FileNotFoundError:
-        return False
-
-
-def kill_parent_and_wait(tmp_path, method: str, watch: bool, wait_s: float) -> tuple[int, bool]:
+def kill_parent_and_wait(running, tmp_path, method: str, watch: bool, wait_s: float) -> tuple[int, bool]:
     script = tmp_path / "parent.py"
     script.write_text(SCRIPT)
     proc = subprocess.Popen([sys.executable, str(script), method, "1" if watch else "0"], stdout=subprocess.PIPE, text=True)
@@ -56,14 +47,14 @@ def kill_parent_and_wait(tmp_path, method: str, watch: bool, wait_s: float) -> t
 
 @pytest.mark.skipif(not os.path.isdir("/proc"), reason="reads process states from /proc")
 @pytest.mark.parametrize("method", ["forkserver", "spawn"])
-def test_a_watching_child_ends_with_its_killed_parent(tmp_path, method):
-    _, alive = kill_parent_and_wait(tmp_path, method, watch=True, wait_s=10.0)
+def test_a_watching_child_ends_with_its_killed_parent(process_running, tmp_path, method):
+    _, alive = kill_parent_and_wait(process_running, tmp_path, method, watch=True, wait_s=10.0)
     assert not alive
 
 
 @pytest.mark.skipif(not os.path.isdir("/proc"), reason="reads process states from /proc")
-def test_without_it_the_child_outlives_the_parent(tmp_path):
-    pid, alive = kill_parent_and_wait(tmp_path, "spawn", watch=False, wait_s=1.0)
+def test_without_it_the_child_outlives_the_parent(process_running, tmp_path):
+    pid, alive = kill_parent_and_wait(process_running, tmp_path, "spawn", watch=False, wait_s=1.0)
     try:
         assert alive  # what exit_with_parent prevents
     finally:

@@ -136,16 +136,8 @@ algo.collect(None, 10**12)  # killed while the workers are in the middle of thei
 """
 
 
-def _running(pid: int) -> bool:
-    try:
-        with open(f"/proc/{pid}/stat") as f:
-            return f.read().rsplit(")", 1)[1].split()[0] != "Z"  # a zombie has ended
-    except FileNotFoundError:
-        return False
-
-
 @pytest.mark.skipif(not os.path.isdir("/proc"), reason="reads process states from /proc")
-def test_workers_end_when_the_trainer_is_killed():
+def test_workers_end_when_the_trainer_is_killed(process_running):
     import signal
     import subprocess
     import sys
@@ -154,13 +146,13 @@ def test_workers_end_when_the_trainer_is_killed():
     proc = subprocess.Popen([sys.executable, "-c", ORPHAN_SCRIPT], stdout=subprocess.PIPE, text=True)
     try:
         pids = [int(x) for x in proc.stdout.readline().split()]
-        assert len(pids) == 2 and all(_running(pid) for pid in pids)
+        assert len(pids) == 2 and all(process_running(pid) for pid in pids)
         time.sleep(0.5)
         proc.send_signal(signal.SIGKILL)
         proc.wait()
         deadline = time.monotonic() + 20.0
-        while any(_running(pid) for pid in pids) and time.monotonic() < deadline:
+        while any(process_running(pid) for pid in pids) and time.monotonic() < deadline:
             time.sleep(0.2)
-        assert not any(_running(pid) for pid in pids)
+        assert not any(process_running(pid) for pid in pids)
     finally:
         proc.kill()
