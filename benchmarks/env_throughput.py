@@ -251,11 +251,11 @@ def as_json(cases: Sequence[Case], settings: Settings, command: str, machine: di
     }
 
 
-def profile(preset: str, num_envs: int, steps: int, top: int = 15, seed: int = 0) -> str:
+def profile(preset: str, num_envs: int, steps: int, top: int = 15, seed: int = 0, network: str | None = None) -> str:
     """Where samarl's step spends its time, `top` rows of each, as markdown: samarl's own
     functions by cumulative time (the stages of a step), every function by own time (cProfile),
-    and the torch operators by self CPU time (torch.profiler)."""
-    stepper, _ = samarl_stepper(preset, num_envs, seed)
+    and the torch operators by self CPU time (torch.profiler). `network`: as in `samarl_stepper`."""
+    stepper, _ = samarl_stepper(preset, num_envs, seed, network)
     warm_up(stepper.step, 3)
     prof = cProfile.Profile()
     prof.enable()
@@ -280,7 +280,7 @@ def profile(preset: str, num_envs: int, steps: int, top: int = 15, seed: int = 0
     op_rows = [[e.key, _per_step(e.count, steps), f"{e.self_cpu_time_total / 1000 / steps:.1f}",
                 f"{100 * e.self_cpu_time_total / total_us:.1f}"] for e in events[:top]]
     return "\n\n".join([
-        f"samarl `{preset}`, B = {num_envs}, {torch.get_num_threads()} threads: "
+        f"samarl `{preset}` over the {network or 'acoustic'} network, B = {num_envs}, {torch.get_num_threads()} threads: "
         f"{1000 * seconds / steps:.0f} ms per step under cProfile ({steps} steps)",
         format_table(["samarl function (by cumulative time)"] + headers, rows(stages), True),
         format_table(["function (by own time)"] + headers, rows(by_own), True),
@@ -332,6 +332,8 @@ def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
     p.add_argument("--profile", action="store_true",
                    help="instead, profile samarl's step at the first preset and the largest batch size "
                         "(--steps steps, default 20: one task-allocation period)")
+    p.add_argument("--network", choices=("acoustic", "ideal"), default="acoustic",
+                   help="with --profile: the network the profiled step runs over (default acoustic, the presets' own)")
     args = p.parse_args(argv)
     for name, default in (QUICK if args.quick else FULL).items():  # flags given explicitly win
         if getattr(args, name) is None:
@@ -344,7 +346,8 @@ def main(argv: Sequence[str] | None = None) -> list[Case]:
     args = parse_args(argv)
     set_threads(args.threads)
     if args.profile:
-        print(profile(args.presets[0], max(args.batch_sizes), args.steps or 20))
+        network = None if args.network == "acoustic" else args.network
+        print(profile(args.presets[0], max(args.batch_sizes), args.steps or 20, network=network))
         return []
     machine = machine_info(packages=("samarl", "vmas", "mpe2", "pettingzoo"))
     settings = Settings(steps=args.steps, repeats=args.repeats, mpe_batch_sizes=args.mpe_batch_sizes)

@@ -72,11 +72,15 @@ def test_cli_writes_the_markdown_table_and_json(tmp_path, capsys, keep_threads):
     assert "--quick" in payload["command"]
 
 
-def test_profile_lists_samarl_stages_python_functions_and_torch_operators():
-    report = env_throughput.profile("4v2-calm", num_envs=1, steps=2, top=5)
+@pytest.mark.parametrize("network", [None, "ideal"])
+def test_profile_lists_samarl_stages_python_functions_and_torch_operators(network):
+    report = env_throughput.profile("4v2-calm", num_envs=1, steps=2, top=5, network=network)
+    assert f"over the {network or 'acoustic'} network" in report.splitlines()[0]
     headings = ("samarl function (by cumulative time)", "function (by own time)", "torch operator (by self CPU time)")
     for heading in headings:
         assert f"| {heading}" in report
+    stages = report.split("\n\n")[1]
+    assert ("acoustic.py" in stages) == (network is None)  # the profiled step ran over that network
 
 
 def test_timed_steps_cover_whole_periods_within_the_time_cap():

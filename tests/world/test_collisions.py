@@ -1,7 +1,7 @@
 import torch
 
 from samarl.world.auv import AUVState
-from samarl.world.collisions import detect_collisions, resolve_collisions
+from samarl.world.collisions import CollisionInfo, detect_collisions, resolve_collisions
 from samarl.world.obstacles import Obstacles
 from samarl.world.terrain import Terrain
 
@@ -73,3 +73,37 @@ def test_pairwise_check_scales_to_many_vehicles_without_self_collision():
     pos[..., 0] = torch.arange(30.0) * 3.0 - 45.0
     pos[..., 2] = -20.0
     assert not detect_collisions(pos, R, obstacles, terrain, ARENA).auv.any()
+
+
+def test_a_batch_resolves_each_world_as_if_it_were_alone():
+    """Worlds with different kinds of contact (and one with none) side by side: each push runs
+    only in the worlds with its kind of contact, and every world ends exactly as it would alone.
+    The obstacles are active only in the obstacle world and the seafloor is shallow only in the
+    seafloor world, so reading another world's obstacles or terrain would show."""
+    obstacles, terrain = _world()
+    kinds = [slice(7, 8), slice(0, 2), slice(2, 4), slice(4, 5), slice(5, 7)]  # none, hulls, obstacles, floor, walls
+    pos = POSITIONS[0, 7].repeat(len(kinds), 8, 1)  # every vehicle clear ...
+    pos[:, :, 0] += torch.arange(1.0, 9.0) * 5.0
+    for world, kind in enumerate(kinds):
+        pos[world, kind] = POSITIONS[0, kind]  # ... but for one kind of contact per world
+    batch = lambda o: type(o)(**{  # noqa: E731
+        name: v.expand(len(kinds), *v.shape[1:]).clone() if isinstance(v, torch.Tensor) else v for name, v in vars(o).items()
+    })
+    obstacles, terrain = batch(obstacles), batch(terrain)
+    obstacles.active[[0, 1, 3, 4]] = False
+    terrain.heights[[0, 1, 2, 4]] = 200.0
+    state = AUVState.at_rest(pos)
+    state.surge[:] = 1.5
+    state.vel_water[..., 0] = 1.5
+    state.vel_ground[..., 0] = 1.7
+    info = detect_collisions(pos, R, obstacles, terrain, ARENA)
+    assert info.any.any(-1).tolist() == [False, True, True, True, True]
+    together = resolve_collisions(state, info, obstacles, terrain, ARENA)
+    for world in range(len(kinds)):
+        rows, one = slice(world, world + 1), torch.tensor([world])
+        info_alone = CollisionInfo(info.auv[rows], info.obstacle[rows], info.seafloor[rows], info.wall[rows], R)
+        alone = resolve_collisions(state.select(one), info_alone, obstacles.select(one), terrain.select(one), ARENA)
+        assert not detect_collisions(alone.pos, R, obstacles.select(one), terrain.select(one), ARENA).any.any()
+        for name in ("pos", "yaw", "surge", "vel_water", "vel_ground"):
+            assert torch.equal(getattr(together, name)[world], getattr(alone, name)[0]), (world, name)
+    assert torch.equal(together.pos[0], pos[0])  # the world without contact is untouched

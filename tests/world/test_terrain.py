@@ -47,3 +47,11 @@ def test_higher_smoothness_gives_gentler_slopes():
         return (t.heights[:, 1:, :] - t.heights[:, :-1, :]).abs().mean().item()
 
     assert roughness(_terrain(3, terrain_smoothness=4.0)) < roughness(_terrain(3, terrain_smoothness=1.0))
+
+
+def test_depth_at_in_given_worlds_reads_those_worlds_height_maps():
+    terrain = Terrain.sample(ArenaConfig(), 5, torch.Generator().manual_seed(3), "cpu")
+    worlds = torch.tensor([4, 1, 1])
+    xy = (torch.rand(3, 7, 2, generator=torch.Generator().manual_seed(4)) - 0.5) * terrain.size_m
+    assert torch.equal(terrain.depth_at(xy, worlds), terrain.select(worlds).depth_at(xy))
+    assert not torch.equal(terrain.depth_at(xy, worlds), terrain.select(torch.tensor([0, 2, 3])).depth_at(xy))

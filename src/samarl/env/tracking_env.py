@@ -444,7 +444,7 @@ class TrackingEnv:
         moved = torch.nonzero(collisions.any.any(dim=-1)).squeeze(-1)
         if len(moved):
             sdf[moved] = self.obstacles.select(moved).signed_distance(self.auv.pos[moved])
-            floor[moved] = self.terrain.select(moved).floor_z(self.auv.pos[moved])
+            floor[moved] = self.terrain.floor_z(self.auv.pos[moved], moved)
         self.current = self.current.step(self.dt, self.generator)
         self.targets = step_targets(
             self.targets, self.auv.pos, self.obstacles, self.terrain, self.arena_size, self.dt, cfg.world.targets,

@@ -93,69 +93,60 @@ def resolve_collisions(
 ) -> AUVState:
     """Push colliding vehicles back into free water and stop them (surge and water velocity zero).
 
-    Only the worlds with a collision are touched, so the usual step, with few or no collisions,
-    costs almost nothing here.
+    In order: hulls that overlap move apart along their line of centres by half the overlap each;
+    vehicles in an obstacle move out along its surface normal; vehicles in the seafloor rise
+    above it; finally positions are clamped inside the walls and below the surface.
+
+    Only the worlds with a collision are touched, and each push only in the worlds with a contact
+    of its kind, so the usual step, with few or no collisions, costs almost nothing here. A push
+    moves nothing where its kind of contact is absent (its displacement is exactly zero there), so
+    skipping those worlds changes no value.
     """
     worlds = torch.nonzero(info.any.any(dim=-1)).squeeze(-1)  # [k]
     if len(worlds) == 0:
         return state
-    sub = CollisionInfo(
-        auv=info.auv[worlds], obstacle=info.obstacle[worlds], seafloor=info.seafloor[worlds],
-        wall=info.wall[worlds], auv_radius=info.auv_radius,
-    )
-    resolved = _resolve(state.select(worlds), sub, obstacles.select(worlds), terrain.select(worlds), arena_size)
-    return state.clone().assign_(worlds, resolved)
-
-
-def _resolve(
-    state: AUVState,
-    info: CollisionInfo,
-    obstacles: Obstacles,
-    terrain: Terrain,
-    arena_size: float,
-) -> AUVState:
-    """Push colliding vehicles back into free water and stop them (surge and water velocity zero).
-
-    In order: hulls that overlap move apart along their line of centres by half the overlap each;
-    vehicles in an obstacle move out along its surface normal; vehicles in the seafloor rise
-    above it; finally positions are clamped inside the walls and below the surface.
-    """
     dtype = state.pos.dtype
-    hit = as_float(info.any, dtype)
     r = info.auv_radius
-    n = state.pos.shape[1]
-    p = channels_first(state.pos, 1)
-    # Hull-hull: each vehicle of an overlapping pair moves half the overlap away from the other.
-    delta = [p[c, :, :, None] - p[c, :, None, :] for c in range(3)]  # [B, N, N] from j to i
+    pos = state.pos[worlds]  # [k, N, 3]
+    bumped = info.auv[worlds]
+    hulls = torch.nonzero(bumped.any(dim=-1)).squeeze(-1)
+    if len(hulls):
+        pos[hulls] = _part_hulls(pos[hulls], as_float(bumped[hulls], dtype), r)
+    if obstacles.radius.shape[1]:
+        inside = info.obstacle[worlds]
+        stuck = torch.nonzero(inside.any(dim=-1)).squeeze(-1)
+        if len(stuck):
+            distance, towards = obstacles.select(worlds[stuck]).nearest(pos[stuck])
+            depth_in = (r + _PUSH_MARGIN_M - distance).clamp_min_(0.0).mul_(as_float(inside[stuck], dtype))
+            pos[stuck] = pos[stuck] - depth_in[..., None] * towards
+
+    floor = terrain.floor_z(pos, worlds) + (r + _PUSH_MARGIN_M)
+    z = select(as_float(info.seafloor[worlds], dtype), torch.maximum(pos[..., 2], floor), pos[..., 2])
+    half = arena_size / 2.0
+    pos = torch.stack([pos[..., 0].clamp(-half, half), pos[..., 1].clamp(-half, half), z.clamp_max(0.0)], dim=-1)
+
+    keep = 1.0 - as_float(info.any[worlds], dtype)
+    vel_water = state.vel_water[worlds] * keep[..., None]
+    out = {"pos": pos, "surge": state.surge[worlds] * keep, "vel_water": vel_water,
+           "vel_ground": state.vel_ground[worlds] - state.vel_water[worlds] + vel_water}
+    # Only these fields change: the others stay shared with `state`.
+    return dataclasses.replace(state, **{name: getattr(state, name).index_put((worlds,), value) for name, value in out.items()})
+
+
+def _part_hulls(pos: torch.Tensor, bumped: torch.Tensor, r: float) -> torch.Tensor:
+    """Positions `[k, N, 3]` after each vehicle of an overlapping pair (both `bumped`, 0/1 [k, N])
+    moved half the overlap away from the other, hulls of radius `r`."""
+    dtype, n = pos.dtype, pos.shape[1]
+    p = channels_first(pos, 1)
+    delta = [p[c, :, :, None] - p[c, :, None, :] for c in range(3)]  # [k, N, N] from j to i
     dist = torch.hypot(torch.hypot(delta[0], delta[1]), delta[2])
-    bumped = as_float(info.auv, dtype)
-    apart = 1.0 - torch.eye(n, dtype=dtype, device=state.pos.device)
+    apart = 1.0 - torch.eye(n, dtype=dtype, device=pos.device)
     push = (2.0 * r - dist).clamp_min_(0.0).mul_(0.5).add_(_PUSH_MARGIN_M).mul_(bumped[:, :, None] * bumped[:, None, :] * apart)
     far = gt(dist, 1e-9)
     along = push * far / dist.clamp_min(1e-9)  # per metre of delta
     # Coincident hulls part along ±x by index order.
-    index = torch.arange(n, device=state.pos.device)
+    index = torch.arange(n, device=pos.device)
     fallback_x = push * (1.0 - far) * torch.sign((index[:, None] - index[None, :]).to(dtype))
     moved = [p[c] + (along * delta[c]).sum(-1) for c in range(3)]
     moved[0] = moved[0] + fallback_x.sum(-1)
-    pos = torch.stack(moved, dim=-1)
-
-    if obstacles.radius.shape[1]:
-        distance, towards = obstacles.nearest(pos)
-        depth_in = (r + _PUSH_MARGIN_M - distance).clamp_min_(0.0).mul_(as_float(info.obstacle, dtype))
-        pos = pos - depth_in[..., None] * towards
-
-    floor = terrain.floor_z(pos) + (r + _PUSH_MARGIN_M)
-    z = select(as_float(info.seafloor, dtype), torch.maximum(pos[..., 2], floor), pos[..., 2])
-    half = arena_size / 2.0
-    pos = torch.stack([pos[..., 0].clamp(-half, half), pos[..., 1].clamp(-half, half), z.clamp_max(0.0)], dim=-1)
-
-    keep = 1.0 - hit
-    vel_water = state.vel_water * keep[..., None]
-    return dataclasses.replace(
-        state,
-        pos=pos,
-        surge=state.surge * keep,
-        vel_water=vel_water,
-        vel_ground=state.vel_ground - state.vel_water + vel_water,
-    )
+    return torch.stack(moved, dim=-1)

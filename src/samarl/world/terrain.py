@@ -48,13 +48,15 @@ class Terrain(TensorState):
         heights = cfg.depth_min_m + (cfg.depth_max_m - cfg.depth_min_m) * unit
         return cls(heights=heights.to(torch.float32), size_m=float(cfg.size_m))
 
-    def depth_at(self, xy: torch.Tensor) -> torch.Tensor:
+    def depth_at(self, xy: torch.Tensor, worlds: torch.Tensor | None = None) -> torch.Tensor:
         """Seafloor depth H at horizontal points `xy: [B, P, 2]` -> [B, P] (bilinear; clamped at the walls).
 
-        A `[B, P, 3]` position is accepted too; its z is ignored.
+        A `[B, P, 3]` position is accepted too; its z is ignored. `worlds`: long [k], the points
+        `xy: [k, P, 2]` lie in those worlds (the same values as `self.select(worlds).depth_at(xy)`,
+        without copying their height maps).
         """
         p = channels_first(xy, 1)  # [2 or 3, B, P]
-        b, g = self.heights.shape[0], self.heights.shape[1]
+        b, g = xy.shape[0], self.heights.shape[1]
         cell = self.size_m / (g - 1)
         offset = self.size_m / 2.0
         gx = ((p[0] + offset) / cell).clamp_(0.0, g - 1.0)  # [B, P] in cell units
@@ -64,11 +66,15 @@ class Terrain(TensorState):
         corner = (ix * g + iy).long().reshape(b, -1)  # [B, P] index of (ix, iy) in the flat grid
         # The four corners (ix, iy), (ix + 1, iy), (ix, iy + 1), (ix + 1, iy + 1) in one gather.
         index = torch.cat([corner, corner + g, corner + 1, corner + (g + 1)], dim=1)  # [B, 4P]
-        h = torch.gather(self.heights.reshape(b, g * g), 1, index).view(b, 4, *gx.shape[1:])
+        if worlds is None:
+            h = torch.gather(self.heights.reshape(b, g * g), 1, index)
+        else:
+            h = self.heights.reshape(-1).take(index + (worlds * (g * g))[:, None])
+        h = h.view(b, 4, *gx.shape[1:])
         h00, h10, h01, h11 = h[:, 0], h[:, 1], h[:, 2], h[:, 3]
         gx_ = 1.0 - fx
         return (h00 * gx_ + h10 * fx) * (1.0 - fy) + (h01 * gx_ + h11 * fx) * fy
 
-    def floor_z(self, xy: torch.Tensor) -> torch.Tensor:
-        """z of the seafloor (= -depth) at `xy: [B, P, 2]` -> [B, P]."""
-        return -self.depth_at(xy)
+    def floor_z(self, xy: torch.Tensor, worlds: torch.Tensor | None = None) -> torch.Tensor:
+        """z of the seafloor (= -depth) at `xy: [B, P, 2]` -> [B, P] (`worlds`: as in `depth_at`)."""
+        return -self.depth_at(xy, worlds)
