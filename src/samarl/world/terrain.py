@@ -69,7 +69,8 @@ class Terrain(TensorState):
         if worlds is None:
             h = torch.gather(self.heights.reshape(b, g * g), 1, index)
         else:
-            h = self.heights.reshape(-1).take(index + (worlds * (g * g))[:, None])
+            flat = index + (worlds * (g * g))[:, None]  # into the [B * G * G] heights
+            h = self.heights.reshape(-1).index_select(0, flat.view(-1)).view_as(flat)
         h = h.view(b, 4, *gx.shape[1:])
         h00, h10, h01, h11 = h[:, 0], h[:, 1], h[:, 2], h[:, 3]
         gx_ = 1.0 - fx
