@@ -251,12 +251,14 @@ def as_json(cases: Sequence[Case], settings: Settings, command: str, machine: di
     }
 
 
-def profile(preset: str, num_envs: int, steps: int, top: int = 15, seed: int = 0, network: str | None = None) -> str:
+def profile(preset: str, num_envs: int, steps: int, top: int = 15, seed: int = 0, network: str | None = None,
+            start: int = 3) -> str:
     """Where samarl's step spends its time, `top` rows of each, as markdown: samarl's own
     functions by cumulative time (the stages of a step), every function by own time (cProfile),
-    and the torch operators by self CPU time (torch.profiler). `network`: as in `samarl_stepper`."""
+    and the torch operators by self CPU time (torch.profiler). `network`: as in `samarl_stepper`;
+    `start`: the steps taken before the profiled ones (the warm-up)."""
     stepper, _ = samarl_stepper(preset, num_envs, seed, network)
-    warm_up(stepper.step, 3)
+    warm_up(stepper.step, start)
     prof = cProfile.Profile()
     prof.enable()
     seconds = time_steps(stepper.step, steps)
@@ -281,7 +283,7 @@ def profile(preset: str, num_envs: int, steps: int, top: int = 15, seed: int = 0
                 f"{100 * e.self_cpu_time_total / total_us:.1f}"] for e in events[:top]]
     return "\n\n".join([
         f"samarl `{preset}` over the {network or 'acoustic'} network, B = {num_envs}, {torch.get_num_threads()} threads: "
-        f"{1000 * seconds / steps:.0f} ms per step under cProfile ({steps} steps)",
+        f"{1000 * seconds / steps:.0f} ms per step under cProfile ({steps} steps from step {start})",
         format_table(["samarl function (by cumulative time)"] + headers, rows(stages), True),
         format_table(["function (by own time)"] + headers, rows(by_own), True),
         format_table(["torch operator (by self CPU time)", "calls/step", "ms/step", "%"], op_rows, True),
@@ -334,6 +336,9 @@ def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
                         "(--steps steps, default 20: one task-allocation period)")
     p.add_argument("--network", choices=("acoustic", "ideal"), default="acoustic",
                    help="with --profile: the network the profiled step runs over (default acoustic, the presets' own)")
+    p.add_argument("--profile-from", type=int, default=3, metavar="STEP",
+                   help="with --profile: the steps taken before profiling (default 3, a warm-up; later steps of "
+                        "an episode have more collisions under the random actions, see benchmarks/contact_load.py)")
     args = p.parse_args(argv)
     for name, default in (QUICK if args.quick else FULL).items():  # flags given explicitly win
         if getattr(args, name) is None:
@@ -347,7 +352,7 @@ def main(argv: Sequence[str] | None = None) -> list[Case]:
     set_threads(args.threads)
     if args.profile:
         network = None if args.network == "acoustic" else args.network
-        print(profile(args.presets[0], max(args.batch_sizes), args.steps or 20, network=network))
+        print(profile(args.presets[0], max(args.batch_sizes), args.steps or 20, network=network, start=args.profile_from))
         return []
     machine = machine_info(packages=("samarl", "vmas", "mpe2", "pettingzoo"))
     settings = Settings(steps=args.steps, repeats=args.repeats, mpe_batch_sizes=args.mpe_batch_sizes)

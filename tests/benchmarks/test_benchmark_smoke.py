@@ -74,8 +74,9 @@ def test_cli_writes_the_markdown_table_and_json(tmp_path, capsys, keep_threads):
 
 @pytest.mark.parametrize("network", [None, "ideal"])
 def test_profile_lists_samarl_stages_python_functions_and_torch_operators(network):
-    report = env_throughput.profile("4v2-calm", num_envs=1, steps=2, top=5, network=network)
+    report = env_throughput.profile("4v2-calm", num_envs=1, steps=2, top=5, network=network, start=4)
     assert f"over the {network or 'acoustic'} network" in report.splitlines()[0]
+    assert "(2 steps from step 4)" in report.splitlines()[0]
     headings = ("samarl function (by cumulative time)", "function (by own time)", "torch operator (by self CPU time)")
     for heading in headings:
         assert f"| {heading}" in report
