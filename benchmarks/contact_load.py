@@ -21,7 +21,7 @@ if __package__ in (None, ""):  # run as a script: make the `benchmarks` folder i
     sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 import samarl
-from benchmarks.env_throughput import ACTION_POOL
+from benchmarks.env_throughput import ACTION_POOL, action_pool
 
 KINDS = ("auv", "obstacle", "seafloor", "wall")
 
@@ -31,8 +31,7 @@ def contact_counts(preset: str, num_envs: int, steps: int, every: int, seed: int
     the vehicles with any (the step's `info["collisions"]`, found before they are resolved)."""
     env = samarl.make_env(preset, num_envs=num_envs, device="cpu", seed=seed, overrides={"network.kind": "ideal"})
     env.reset(seed=seed)
-    gen = torch.Generator().manual_seed(seed)
-    pool = torch.rand(ACTION_POOL, num_envs, env.n_agents, 3, generator=gen) * 2 - 1  # as env_throughput draws them
+    pool = action_pool(num_envs, env.n_agents, seed)  # the actions env_throughput times samarl with
     rows = []
     for i in range(steps):
         hits = env.step(pool[i % ACTION_POOL]).info["collisions"]

@@ -127,6 +127,12 @@ def _cycle(pool: Sequence[Any], act: Callable[[Any], None]) -> Callable[[], None
     return step
 
 
+def action_pool(num_envs: int, n_agents: int, seed: int = 0) -> torch.Tensor:
+    """samarl's pre-drawn actions, [ACTION_POOL, B, N, 3] uniform in [-1, 1], cycled while timing."""
+    gen = torch.Generator().manual_seed(seed)
+    return torch.rand(ACTION_POOL, num_envs, n_agents, 3, generator=gen) * 2 - 1
+
+
 def samarl_stepper(preset: str, num_envs: int, seed: int = 0, network: str | None = None) -> tuple[Stepper, int]:
     """samarl's batched environment over the preset's network (`network` None: the acoustic beacon
     network every preset defaults to) or over `network.kind = network`, named `samarl-{network}`;
@@ -134,8 +140,7 @@ def samarl_stepper(preset: str, num_envs: int, seed: int = 0, network: str | Non
     overrides = {} if network is None else {"network.kind": network}
     env = samarl.make_env(preset, num_envs=num_envs, device="cpu", seed=seed, autoreset=True, overrides=overrides)
     env.reset(seed=seed)
-    gen = torch.Generator().manual_seed(seed)
-    pool = torch.rand(ACTION_POOL, num_envs, env.n_agents, 3, generator=gen) * 2 - 1  # [P, B, N, 3]
+    pool = action_pool(num_envs, env.n_agents, seed)
     # Whole periods of the task allocation and of the beacon cycle (the packets of a cycle are
     # sent in a few of its steps), the same for both network kinds so they time the same steps.
     allocation = max(1, round(env.cfg.network.allocation.period_s / env.dt))
