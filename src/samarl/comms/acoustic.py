@@ -490,7 +490,7 @@ class AcousticNetwork(Network):
 
     # ------------------------------------------------------------------ one step
     def exchange(self, inp: NetworkInput) -> NetworkOutput:
-        st, B, N, R = self.state, self.num_envs, self.n_agents, self.R
+        st, B, N = self.state, self.num_envs, self.n_agents
         dev = self.device
         t = inp.time_s.float()
         advance = t > st.last_time_s  # [B]; a second call at the same time only reads
@@ -716,7 +716,7 @@ class AcousticNetwork(Network):
         B = self.num_envs
         own = self._own_slots()  # [B, R, J]
         slot = own.clamp(min=0)
-        own_start = occ[torch.arange(B, device=self.device).view(B, 1, 1), slot]  # [B, R, J, 3]
+        own_start = occ[self._envs.unsqueeze(-1), slot]  # [B, R, J, 3]
         air = torch.where(own >= 0, self.slot_airtime[slot], -math.inf)
         own_end = (own_start + air.unsqueeze(-1)).flatten(2)  # [B, R, J * 3]
         own_start = own_start.flatten(2)

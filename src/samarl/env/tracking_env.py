@@ -685,7 +685,7 @@ class TrackingEnv:
         )
 
     def _observation(self, net: NetworkOutput) -> torch.Tensor:
-        cfg, B, N = self.cfg, self.num_envs, self.n_agents
+        cfg = self.cfg
         auv, ego, track = self.auv, self.ego, self.track
         half = self.arena_size / 2.0
         depth_scale = cfg.world.arena.depth_max_m
@@ -753,7 +753,7 @@ class TrackingEnv:
 
     def _global_state(self, topology: torch.Tensor) -> torch.Tensor:
         """True state of every AUV, target and obstacle, the assignment and the topology, [B, S]."""
-        cfg, B = self.cfg, self.num_envs
+        cfg = self.cfg
         half = self.arena_size / 2.0
         depth = cfg.world.arena.depth_max_m
         scale = torch.tensor([half, half, depth], device=self.device)
