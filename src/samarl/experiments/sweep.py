@@ -46,8 +46,8 @@ from samarl.env.config import ConfigError, deep_merge, dotted_to_nested
 from samarl.env.factory import resolve_config
 from samarl.experiments.final_eval import evaluate_run
 from samarl.experiments.runs import CHECKPOINT, EVAL_FINAL, TRAJECTORIES, RunError, read_json, write_json_atomic
-from samarl.processes import exit_with_parent
 from samarl.experiments.train import EVAL_SEED_OFFSET, train
+from samarl.processes import exit_with_parent
 
 SWEEP_JSON = "sweep.json"
 BACKENDS = ("local", "ray")
