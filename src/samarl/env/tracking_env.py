@@ -24,7 +24,7 @@ import numpy as np
 import torch
 
 from samarl.comms.allocation import allocate_batched, allocate_cluster, balanced_assignments, ring_slots
-from samarl.comms.network import NetworkInput, NetworkOutput, cluster_of_targets, make_network
+from samarl.comms.network import HeadView, NetworkInput, NetworkOutput, cluster_of_targets, make_network
 from samarl.env.config import ScenarioConfig
 from samarl.env.metrics import MetricTracker
 from samarl.env.observation import (
@@ -224,16 +224,21 @@ class TrackingEnv:
         self.network.reset(env_ids, self._network_input(briefing=True))
 
     # ------------------------------------------------------------------ allocation
-    def _target_estimates(self, briefing: bool = False) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
-        """The cluster heads' fused estimate of every target, from what the heads know.
+    def _head_view(self, briefing: bool = False) -> HeadView | None:
+        """What the heads know (`Network.head_view`); None under the ideal network and for
+        `briefing`, the plan made before the dive, where every position is known."""
+        return None if briefing else self.network.head_view()
 
-        Ideal network (or `briefing`, the plan made before the dive): the best member track,
-        else the USV's hint. Acoustic network: the head's own track if it follows the target and
-        is no older than the latest fix it received from its followers' detections, else that
-        fix, else its own stale track, else the hint. Returns pos [B, M, 3], vel [B, M, 3],
-        position variance trace [B, M] and age [B, M].
+    def _target_estimates(self, view: HeadView | None) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
+        """The cluster heads' fused estimate of every target, from what the heads know (`view`,
+        from `_head_view`).
+
+        Without a view (ideal network, or the briefing): the best member track, else the USV's
+        hint. Acoustic network: the head's own track if it follows the target and is no older
+        than the latest fix it received from its followers' detections, else that fix, else its
+        own stale track, else the hint. Returns pos [B, M, 3], vel [B, M, 3], position variance
+        trace [B, M] and age [B, M].
         """
-        view = None if briefing else self.network.head_view()
         if view is None:
             return self._best_member_tracks()
         B, M = self.num_envs, self.n_targets
@@ -297,8 +302,8 @@ class TrackingEnv:
         """
         if len(env_ids) == 0:
             return
-        tgt_pos, _, _, _ = self._target_estimates(briefing=force)
-        view = None if force else self.network.head_view()
+        view = self._head_view(briefing=force)
+        tgt_pos, _, tgt_var, _ = self._target_estimates(view)
         agent_pos = self.ego.pos if view is None else view.member_pos
         members_alive = self.alive if view is None else view.member_alive
         cost = torch.cdist(agent_pos[env_ids], tgt_pos[env_ids])  # [k, N, M]
@@ -349,9 +354,9 @@ class TrackingEnv:
         self.task_slot[env_ids], self.task_group[env_ids], self.task_phase[env_ids] = slot, group, phase
         adopt = torch.zeros(self.num_envs, self.n_agents, dtype=torch.bool, device=self.device)
         adopt[env_ids] = True if force else self.network.learns_decision_now(self.alive)[env_ids]
-        est_pos, _, est_var, _ = self._target_estimates(briefing=force)
-        pos = torch.gather(est_pos, 1, self.task_target.unsqueeze(-1).expand(-1, -1, 3))
-        std = torch.gather(est_var, 1, self.task_target).div(3).sqrt()
+        # The estimates planned with: the assignment, the tracks and what the heads know are unchanged since.
+        pos = torch.gather(tgt_pos, 1, self.task_target.unsqueeze(-1).expand(-1, -1, 3))
+        std = torch.gather(tgt_var, 1, self.task_target).div(3).sqrt()
         phase = torch.gather(self.task_phase, 1, self.task_target)
         self._act_on(adopt, self.task_target, self.task_slot, self.task_group, phase, pos, std, restart=not force)
 
@@ -545,7 +550,7 @@ class TrackingEnv:
         det_valid, det_rel_pos) nothing was detected (reset). `briefing`: the heads' estimates
         are the launch plan's (see `_target_estimates`)."""
         B, N = self.num_envs, self.n_agents
-        est_pos, est_vel, est_var, est_age = self._target_estimates(briefing=briefing)
+        est_pos, est_vel, est_var, est_age = self._target_estimates(self._head_view(briefing))
         nothing = {
             "det_info": torch.zeros(B, N, 3, 3, device=self.device),
             "det_info_vec": torch.zeros(B, N, 3, device=self.device),
