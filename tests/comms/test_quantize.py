@@ -123,3 +123,13 @@ def test_batched_nan_is_rejected_even_where_the_field_saturates():
 def test_batched_infinite_phase_is_rejected_although_the_field_wraps():
     with pytest.raises(ValueError, match="ring_phase_rad=inf"):
         q.quantize_ring_phase(torch.tensor([0.0, float("inf")]))
+
+
+def test_a_vector_error_names_the_first_bad_component_its_first_value_and_its_count():
+    pos = torch.zeros(4, 3)
+    pos[3, 1], pos[1, 2], pos[2, 2] = 5000.0, 20.0, 30.0  # y out of range once, z (to +9.5 m) twice
+    with pytest.raises(ValueError, match=r"^auv_state\.position\.y=5000\.0 .* \(1 elements\)$"):
+        q.quantize_auv_state(pos, torch.zeros(4, 3))
+    pos[3, 1] = 0.0
+    with pytest.raises(ValueError, match=r"^auv_state\.position\.z=20\.0 .* \(2 elements\)$"):
+        q.quantize_auv_state(pos, torch.zeros(4, 3))
