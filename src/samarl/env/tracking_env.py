@@ -241,14 +241,16 @@ class TrackingEnv:
         """
         if view is None:
             return self._best_member_tracks()
-        B, M = self.num_envs, self.n_targets
-        head = view.head_of_target.clamp(min=0)  # [B, M]
+        B, N, M = self.num_envs, self.n_agents, self.n_targets
+        rows = (self._row_base[:, :1] + view.head_of_target.clamp(min=0)).view(-1)  # (world, head) in [B * N]
+        pick = lambda t: t.reshape(B * N, -1).index_select(0, rows).view(B, M, -1).squeeze(-1)  # noqa: E731  [B, N, ...]
         m = torch.arange(M, device=self.device)
-        b = torch.arange(B, device=self.device).unsqueeze(-1)
-        own = (self.assignment[b, head] == m) & self.track.initialised[b, head] & (view.head_of_target >= 0)
-        own_pos, own_vel = self.track.x[b, head, :3], self.track.x[b, head, 3:]
-        own_var = torch.diagonal(self.track.P[b, head, :3, :3], dim1=-2, dim2=-1).sum(-1)
-        own_age = self.track.age_s[b, head]
+        own = (pick(self.assignment) == m) & pick(self.track.initialised) & (view.head_of_target >= 0)
+        own_x = pick(self.track.x)
+        own_pos, own_vel = own_x[..., :3], own_x[..., 3:]
+        # The position variance trace per AUV, then the heads' (the same sums, row by row).
+        own_var = pick(torch.diagonal(self.track.P[..., :3, :3], dim1=-2, dim2=-1).sum(-1))
+        own_age = pick(self.track.age_s)
         has_fix = torch.isfinite(view.fix_age_s)
         use_own = own & (~has_fix | (own_age <= view.fix_age_s))
         use_fix = ~use_own & has_fix
