@@ -157,3 +157,25 @@ def test_a_world_without_obstacles_steps():
     for _ in range(3):
         r = env.step(torch.ones(2, 4, 3) * 0.3)
     assert torch.isfinite(r.obs).all()
+
+
+def test_teammate_features_read_shared_tables_as_their_materialised_copies():
+    """The ideal network's neighbour tables are one row per world expanded over the receivers;
+    the observation must see in them what the full [B, N, N] tables hold, and its first teammate
+    is the nearest one."""
+    import dataclasses
+
+    env = samarl.make_env("6v3-calm", num_envs=3, seed=4, network={"kind": "ideal"})
+    env.reset()
+    for _ in range(3):
+        env.step(torch.rand(3, env.n_agents, 3, generator=torch.Generator().manual_seed(5)) * 2 - 1)
+    net = env.network.exchange(env._network_input())
+    assert net.neighbor_pos.stride(1) == 0  # the shared form this test is about
+    full = dataclasses.replace(net, neighbor_pos=net.neighbor_pos.contiguous(), neighbor_vel=net.neighbor_vel.contiguous())
+    mates = env._teammates(net)
+    assert torch.equal(mates, env._teammates(full))
+    # The nearest teammate of AUV 0 in world 1, by its relative position (the first 3 features).
+    gaps = net.neighbor_pos[1, 0] - env.ego.pos[1, 0]
+    gaps[0] = float("inf")  # not itself
+    nearest = gaps.norm(dim=-1).argmin()
+    assert torch.allclose(mates[1, 0, :3] * 100.0, gaps[nearest], atol=1e-4)
