@@ -28,7 +28,7 @@ def brute_force_hits(net, obstacles, fb, fs, snd, occ, sender, active, pos_all, 
         & (occ[fb.unsqueeze(-1), ps] >= 0).unsqueeze(-1)
     )
     qk, qp, _, qr = overlap.nonzero(as_tuple=True)
-    quiet = obstacles.select(fb[qk]).path_blocked(p_pos[qk, qp].unsqueeze(1), rx[qk, qr].unsqueeze(1)).squeeze(1)
+    quiet = obstacles.select(fb[qk]).path_blocked_exact(p_pos[qk, qp].unsqueeze(1), rx[qk, qr].unsqueeze(1)).squeeze(1)
     hits = torch.zeros(K, R).index_put_((qk, qr), (~quiet).float(), accumulate=True)
     return hits, int(quiet.sum())
 

@@ -357,28 +357,6 @@ def test_traffic_budget_against_capacity_and_naive_broadcast():
     assert budget["naive_bits_per_auv_s"] > 5 * budget["beacon_bits_per_auv_s"]
 
 
-@pytest.mark.parametrize("one_start", [False, True], ids=["a start per segment", "one start per row"])
-def test_the_shadowing_broad_phase_gives_exactly_path_blocked(one_start):
-    from samarl.comms.acoustic import shadowed
-    from samarl.world.obstacles import Obstacles
-
-    gen = torch.Generator().manual_seed(9)
-    B, P, K = 6, 400, 12
-    obstacles = Obstacles(
-        center=torch.rand(B, K, 3, generator=gen) * torch.tensor([600.0, 600.0, -100.0]) - torch.tensor([300.0, 300.0, 20.0]),
-        radius=15 + 25 * torch.rand(B, K, generator=gen), is_cylinder=torch.rand(B, K, generator=gen) < 0.5,
-        active=torch.rand(B, K, generator=gen) < 0.8,
-    )
-    a = torch.rand(B, 1 if one_start else P, 3, generator=gen) * torch.tensor([600.0, 600.0, -150.0]) - torch.tensor([300.0, 300.0, 0.0])
-    b = torch.rand(B, P, 3, generator=gen) * torch.tensor([600.0, 600.0, -150.0]) - torch.tensor([300.0, 300.0, 0.0])
-    b[:, :20] = a.expand(B, P, 3)[:, :20] + torch.tensor([0.0, 0.0, -30.0])  # vertical paths
-    exact = obstacles.path_blocked(a.expand(B, P, 3), b)
-    assert 0.05 < exact.float().mean() < 0.95
-    assert torch.equal(shadowed(obstacles, a, b), exact)
-    assert torch.equal(shadowed(obstacles, a.expand(B, P, 3), b), exact)
-    assert shadowed(obstacles.select(torch.arange(0)), a[:0], b[:0]).shape == (0, P)
-
-
 def test_the_head_acts_on_its_own_decision_at_once():
     net = make_network(**LOSSLESS)
     pos = line_positions(1, [50.0, 60.0, 70.0])

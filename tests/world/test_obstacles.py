@@ -1,3 +1,4 @@
+import pytest
 import torch
 
 from samarl.world.config import ArenaConfig, ObstacleConfig
@@ -116,3 +117,24 @@ def test_path_blocked_agrees_with_dense_sampling_of_the_signed_distance():
     assert (blocked & ~inside).sum() <= 3
     assert (inside & ~blocked).sum() == 0
     assert blocked.any() and (~blocked).any()
+
+
+@pytest.mark.parametrize("one_start", [False, True], ids=["a start per segment", "one start per world"])
+def test_the_broad_phase_of_path_blocked_gives_exactly_the_exhaustive_test(one_start):
+    from samarl.world.obstacles import Obstacles
+
+    gen = torch.Generator().manual_seed(9)
+    B, P, K = 6, 400, 12
+    obstacles = Obstacles(
+        center=torch.rand(B, K, 3, generator=gen) * torch.tensor([600.0, 600.0, -100.0]) - torch.tensor([300.0, 300.0, 20.0]),
+        radius=15 + 25 * torch.rand(B, K, generator=gen), is_cylinder=torch.rand(B, K, generator=gen) < 0.5,
+        active=torch.rand(B, K, generator=gen) < 0.8,
+    )
+    a = torch.rand(B, 1 if one_start else P, 3, generator=gen) * torch.tensor([600.0, 600.0, -150.0]) - torch.tensor([300.0, 300.0, 0.0])
+    b = torch.rand(B, P, 3, generator=gen) * torch.tensor([600.0, 600.0, -150.0]) - torch.tensor([300.0, 300.0, 0.0])
+    b[:, :20] = a.expand(B, P, 3)[:, :20] + torch.tensor([0.0, 0.0, -30.0])  # vertical paths
+    exact = obstacles.path_blocked_exact(a.expand(B, P, 3), b)
+    assert 0.05 < exact.float().mean() < 0.95
+    assert torch.equal(obstacles.path_blocked(a, b), exact)
+    assert torch.equal(obstacles.path_blocked(a.expand(B, P, 3), b), exact)
+    assert obstacles.select(torch.arange(0)).path_blocked(a[:0], b[:0]).shape == (0, P)

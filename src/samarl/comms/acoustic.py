@@ -58,8 +58,7 @@ from samarl.comms.network import (
 from samarl.comms.roles import HEAD, elect_heads, expected_delivery, follower_rank, link_quality_degree, role_of_agents
 from samarl.comms.schedule import Schedule, ScheduleError, aloha_start_times, build_schedule
 from samarl.tensorstate import TensorState
-from samarl.world.obstacles import Obstacles
-from samarl.world.tensorops import as_float, batch_last, gt, le
+from samarl.world.tensorops import as_float, gt, le
 from samarl.world.tensorops import ge as geq
 
 GLO_REQUEST, GLO_REPLY = int(BeaconType.GLO_REQUEST), int(BeaconType.GLO_REPLY)
@@ -142,49 +141,6 @@ def band_schedules(
 def take(x: torch.Tensor, index: torch.Tensor) -> torch.Tensor:
     """x[index] along dim 0 by `index_select`, about 4x faster than advanced indexing on the CPU."""
     return x.index_select(0, index)
-
-
-def shadowed(obstacles: Obstacles, a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
-    """`obstacles.path_blocked(a, b)` for segments a -> b ([S, P, 3], row s in world s), with a broad phase.
-
-    A sphere or a vertical cylinder of radius r can only cut a segment whose horizontal projection
-    passes within r of its centre (axis), so the exact test runs only on those (segment, obstacle)
-    pairs: the result is the same, at a fraction of the cost for the many paths of a step.
-    `a` may also be [S, 1, 3], one start for all P segments of a row (the sender of a packet).
-    Returns [S, P] bool.
-
-    The broad phase works batch-last ([K, P, S], so the elementwise kernels run over the long
-    batch), with the same float operations per (segment, obstacle) in the same order as the
-    [S, P, K] formulation, and takes its pairs in (s, p, k) order: the same candidates, bit for bit.
-    """
-    S, P, _ = b.shape
-    if obstacles.radius.shape[1] == 0:  # a world without obstacle slots
-        return torch.zeros(S, P, dtype=torch.bool, device=b.device)
-    start = batch_last(a)  # [3, 1 or P, S]
-    d = batch_last(b) - start  # [3, P, S]
-    dx, dy = d[0], d[1]  # [P, S]
-    center = batch_last(obstacles.center)  # [3, K, S]
-    wx = center[0].unsqueeze(1) - start[0]  # [K, 1 or P, S]
-    wy = center[1].unsqueeze(1) - start[1]
-    t = wx * dx  # [K, P, S]
-    t += wy * dy
-    t /= (dx * dx + dy * dy).clamp_min(1e-9)
-    t.clamp_(0.0, 1.0)
-    gx = wx - t * dx
-    gy = wy - t.mul_(dy)
-    # An inactive slot gets r^2 = -1, which no squared distance is below.
-    r2 = batch_last(torch.where(obstacles.active, obstacles.radius * obstacles.radius, -1.0)).unsqueeze(1)
-    near = le(gx.mul_(gx).add_(gy.mul_(gy)), r2)  # [K, P, S] 0/1
-    # The near pairs in (s, p, k) order: the segments near any obstacle, then their obstacles.
-    s, p = near.amax(0).t().nonzero(as_tuple=True)
-    j, k = near[:, p, s].t().nonzero(as_tuple=True)
-    s, p = s[j], p[j]
-    candidate = Obstacles(
-        center=obstacles.center[s, k].unsqueeze(1), radius=obstacles.radius[s, k].unsqueeze(1),
-        is_cylinder=obstacles.is_cylinder[s, k].unsqueeze(1), active=torch.ones_like(s, dtype=torch.bool).unsqueeze(1),
-    )
-    hit = candidate.path_blocked(a.expand(S, P, 3)[s, p].unsqueeze(1), b[s, p].unsqueeze(1)).squeeze(1)
-    return torch.zeros(S, P, device=b.device).index_put_((s, p), hit.float(), accumulate=True) > 0
 
 
 @dataclasses.dataclass
@@ -385,7 +341,7 @@ class AcousticNetwork(Network):
         counted = believed & self.same_cluster & ~eye
         if inp.obstacles is not None:
             a = pos.unsqueeze(2).expand(k, N, N, 3).reshape(k, N * N, 3)
-            blocked = shadowed(inp.obstacles.select(env_ids), a, table.reshape(k, N * N, 3)).view(k, N, N)
+            blocked = inp.obstacles.select(env_ids).path_blocked(a, table.reshape(k, N * N, 3)).view(k, N, N)
         else:
             blocked = None
         quality = expected_delivery((table - pos.unsqueeze(2)).norm(dim=-1), self.reply_bits[1], self.channel, blocked)
@@ -637,7 +593,7 @@ class AcousticNetwork(Network):
         done = arrive + airtime.unsqueeze(-1)  # reception ends
 
         blocked = (
-            shadowed(inp.obstacles.select(fb), tx.unsqueeze(1), rx) if inp.obstacles is not None
+            inp.obstacles.select(fb).path_blocked(tx.unsqueeze(1), rx) if inp.obstacles is not None
             else torch.zeros(K, R, dtype=torch.bool, device=dev)
         )
         # Half-duplex: the receiver is sending one of its own packets while this one arrives.
@@ -779,8 +735,8 @@ class AcousticNetwork(Network):
     def _paths_shadowed(self, obstacles, pos_all, fb, snd, blocked, world, src, dst):
         """Whether the paths src -> dst (nodes, in worlds `world`, [Q] each) are shadowed, [Q] bool.
 
-        A path's fate depends only on its world and its two end nodes, and `shadowed` decides each
-        path on its own, whatever it is batched with; so the paths this step's packets (fb, snd -> r)
+        A path's fate depends only on its world and its two end nodes, and `Obstacles.path_blocked`
+        decides each path on its own, whatever it is batched with; so the paths this step's packets (fb, snd -> r)
         already took are read from their `blocked` [K, R], and each other distinct path is tested once.
         """
         B, R, dev = self.num_envs, self.R, self.device
@@ -794,7 +750,7 @@ class AcousticNetwork(Network):
         need[key[table[key] < 0]] = True
         new = need.nonzero().squeeze(-1)  # [U] the other distinct paths
         w, i, j = new // (R * R), new // R % R, new % R
-        fresh = shadowed(obstacles.select(w), pos_all[w, i].unsqueeze(1), pos_all[w, j].unsqueeze(1)).squeeze(1)
+        fresh = obstacles.select(w).path_blocked(pos_all[w, i].unsqueeze(1), pos_all[w, j].unsqueeze(1)).squeeze(1)
         table[new] = torch.arange(K * R, K * R + new.shape[0], device=dev)
         return torch.cat([blocked.flatten(), fresh])[table[key]]
 

@@ -179,7 +179,6 @@ class Obstacles(TensorState):
         # The first slot at that distance (all of them when none is active, which gives slot 0).
         slot = torch.arange(K, dtype=sdf.dtype, device=sdf.device)[:, None, None]
         index = torch.addcmul(slot, gt(sdf, distance), torch.full_like(slot, K)).amin(dim=0).long()  # [P, B]
-        pick = lambda t: torch.gather(batch_last(t).expand(K, *index.shape[1:]), 0, index)  # noqa: E731  [B, K] -> [P, B]
         p = batch_last(pos)  # [3, P, B]
         center = batch_last(self.center)  # [3, K, B]
         n = self._normal(
@@ -199,7 +198,49 @@ class Obstacles(TensorState):
         return self.path_blocked(a_pq, b_pq).view(a.shape[0], P, Q)
 
     def path_blocked(self, a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
-        """Whether segment a_s -> b_s crosses an active obstacle, pairwise: `a, b: [B, S, 3]` -> `[B, S]`.
+        """Whether segment a_s -> b_s crosses an active obstacle, pairwise: `a, b: [B, S, 3]` -> `[B, S]`
+        bool; `a` may also be `[B, 1, 3]`, one start for all S segments of a world (a sender).
+
+        `path_blocked_exact` decides each pair, behind a broad phase: a sphere or a vertical cylinder
+        of radius r can only cut a segment whose horizontal projection passes within r of its centre
+        (axis), so the exact test runs only on those (segment, obstacle) pairs, usually a small share
+        of them. The result is the same, bit for bit: the exact test of a pair reads only that pair.
+
+        The broad phase works batch-last ([K, S, B], so the elementwise kernels run over the long
+        batch) and takes its pairs in (b, s, k) order.
+        """
+        B, S, _ = b.shape
+        if self.radius.shape[1] == 0:  # a world without obstacle slots
+            return torch.zeros(B, S, dtype=torch.bool, device=b.device)
+        start = batch_last(a)  # [3, 1 or S, B]
+        d = batch_last(b) - start  # [3, S, B]
+        dx, dy = d[0], d[1]  # [S, B]
+        center = batch_last(self.center)  # [3, K, B]
+        wx = center[0].unsqueeze(1) - start[0]  # [K, 1 or S, B]
+        wy = center[1].unsqueeze(1) - start[1]
+        t = wx * dx  # [K, S, B]
+        t += wy * dy
+        t /= (dx * dx + dy * dy).clamp_min(1e-9)
+        t.clamp_(0.0, 1.0)
+        gx = wx - t * dx
+        gy = wy - t.mul_(dy)
+        # An inactive slot gets r^2 = -1, which no squared distance is below.
+        r2 = batch_last(torch.where(self.active, self.radius * self.radius, -1.0)).unsqueeze(1)
+        near = le(gx.mul_(gx).add_(gy.mul_(gy)), r2)  # [K, S, B] 0/1
+        # The near pairs in (b, s, k) order: the segments near any obstacle, then their obstacles.
+        w, s = near.amax(0).t().nonzero(as_tuple=True)
+        j, k = near[:, s, w].t().nonzero(as_tuple=True)
+        w, s = w[j], s[j]
+        candidate = Obstacles(
+            center=self.center[w, k].unsqueeze(1), radius=self.radius[w, k].unsqueeze(1),
+            is_cylinder=self.is_cylinder[w, k].unsqueeze(1), active=torch.ones_like(w, dtype=torch.bool).unsqueeze(1),
+        )
+        hit = candidate.path_blocked_exact(a.expand(B, S, 3)[w, s].unsqueeze(1), b[w, s].unsqueeze(1)).squeeze(1)
+        return torch.zeros(B, S, device=b.device).index_put_((w, s), hit.float(), accumulate=True) > 0
+
+    def path_blocked_exact(self, a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
+        """`path_blocked` without its broad phase: every (segment, obstacle) pair is tested,
+        `a, b: [B, S, 3]` -> `[B, S]` bool.
 
         Written in scalar algebra on batch-last [K, S, B] tensors (no [B, S, K, 3] intermediates):
         with w = a - c and d = b - a, the squared distance from the centre along the segment is

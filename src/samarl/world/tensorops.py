@@ -119,18 +119,22 @@ def batch_last(t: torch.Tensor) -> torch.Tensor:
 
 def smallest_k(values: torch.Tensor, k: int) -> tuple[torch.Tensor, torch.Tensor]:
     """The k smallest entries along dim 0 of `values` [J, ...], ascending, ties to the lower index:
-    (values [k, ...], index [k, ...] long). Entries must stay below 1e36 in magnitude.
+    (values [k, ...], index [k, ...] long), 1 <= k <= J. Entries must stay below 1e36 in magnitude.
 
-    k rounds of a minimum over dim 0 (vectorised over the other dims, unlike `torch.topk` on a
-    short last dim); each round takes the first index at the minimum and lifts it out of reach.
+    k rounds of a minimum over dim 0 (vectorised over the other dims, unlike `torch.topk` or a
+    stable `torch.sort` on a short dim, both about twice as slow here); each round takes the first
+    index at the minimum and lifts that entry out of reach (to 1e37, one `scatter_` on a copy).
     """
     J = values.shape[0]
+    if not 1 <= k <= J:
+        raise ValueError(f"smallest_k: k={k} must be between 1 and the {J} entries along dim 0")
     j = torch.arange(J, dtype=values.dtype, device=values.device).view(J, *([1] * (values.dim() - 1)))
     picked_values, picked = [], []
-    for _ in range(k):
+    for r in range(k):
         low = values.amin(dim=0)
-        index = torch.add(j, gt(values, low), alpha=J).amin(dim=0)  # the first j at the minimum
+        index = torch.add(j, gt(values, low), alpha=J).amin(dim=0).long()  # the first j at the minimum
         picked_values.append(low)
         picked.append(index)
-        values = torch.addcmul(values, torch.eq(j, index, out=torch.empty_like(values)), torch.full_like(j, 1e37))
-    return torch.stack(picked_values), torch.stack(picked).long()
+        if r + 1 < k:
+            values = (values.clone() if r == 0 else values).scatter_(0, index.unsqueeze(0), 1e37)
+    return torch.stack(picked_values), torch.stack(picked)
