@@ -2,6 +2,7 @@
 
     python benchmarks/step_traffic.py                                   # 12v4-calm, B = 1024, acoustic
     python benchmarks/step_traffic.py --network ideal --from 150 --top 25
+    python benchmarks/step_traffic.py --bandwidth                       # what a byte costs by operand size
 
 Timings on a shared machine move by ±20 % from run to run (docs/performance.md), which hides a
 change worth a millisecond; these counts do not move: for the same preset, batch, seed and
@@ -15,6 +16,11 @@ size of the memory it spans (an expanded view counts its storage, a slice only i
 source of an indexing operator (`index_select`, `gather`, `index`, `take`) at the size of what it
 picks. Bytes are attributed to the innermost samarl function on the Python stack (`module:function`),
 outside `world/tensorops.py`, whose helpers are charged to their caller.
+
+`--bandwidth` times one elementwise product `a * b` (fresh result) and `torch.mul(a, b, out=o)`
+at operand sizes from a [B, N] row of the step (12,288 floats) to a [6, 6, B, N] covariance
+(442,368) and beyond, on one thread, and prints the bytes moved per second: where the operands
+and result stop fitting in a core's L2 cache, a byte costs several times more.
 """
 
 from __future__ import annotations
@@ -22,6 +28,7 @@ from __future__ import annotations
 import argparse
 import collections
 import sys
+import time
 from pathlib import Path
 from typing import Sequence
 
@@ -112,6 +119,28 @@ def table(counter: TrafficCounter, steps: int, top: int, markdown: bool = False)
     return format_table(["stage (samarl function or line)", "operators/step", "MB/step", "% of bytes"], rows, markdown)
 
 
+BANDWIDTH_SIZES = (12_288, 49_152, 147_456, 442_368, 1_769_472, 7_077_888)
+
+
+def bandwidth(sizes: Sequence[int] = BANDWIDTH_SIZES, calls: int = 100) -> list[list[str]]:
+    """Rows (floats per operand, µs and GB/s of `a * b`, µs and GB/s of `mul(..., out=)`); the
+    bytes of one call are 3 x 4 x floats (two operands read, one result written)."""
+    rows = []
+    for n in sizes:
+        a, b, out = torch.rand(n), torch.rand(n), torch.empty(n)
+        cells = [f"{n:,}"]
+        for call in (lambda: a * b, lambda: torch.mul(a, b, out=out)):  # noqa: B023
+            for _ in range(5):
+                call()
+            start = time.perf_counter()
+            for _ in range(calls):
+                call()
+            us = (time.perf_counter() - start) / calls * 1e6
+            cells += [f"{us:.1f}", f"{12 * n / us / 1e3:.1f}"]
+        rows.append(cells)
+    return rows
+
+
 def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--preset", default="12v4-calm", help="samarl preset (default 12v4-calm)")
@@ -123,6 +152,8 @@ def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
     p.add_argument("--top", type=int, default=20, help="stages listed, by bytes (default 20)")
     p.add_argument("--lines", action="store_true", help="by source line instead of by function")
     p.add_argument("--markdown", action="store_true", help="print the table as markdown")
+    p.add_argument("--bandwidth", action="store_true",
+                   help="instead, time an elementwise product at operand sizes from 12,288 to 7,077,888 floats")
     args = p.parse_args(argv)
     for name in ("num_envs", "steps", "top"):
         if getattr(args, name) < 1:
@@ -135,6 +166,10 @@ def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
 def main(argv: Sequence[str] | None = None) -> None:
     args = parse_args(argv)
     set_threads(1)
+    if args.bandwidth:
+        headers = ["floats per operand", "a * b µs", "GB/s", "mul(out=) µs", "GB/s"]
+        print(format_table(headers, bandwidth(), args.markdown))
+        return
     counter = measure(args.preset, args.num_envs, None if args.network == "acoustic" else args.network,
                       args.start, args.steps, lines=args.lines)
     print(f"samarl `{args.preset}` over the {args.network} network, B = {args.num_envs}, "

@@ -28,3 +28,10 @@ def test_the_counts_of_a_step_are_the_same_on_every_run(capsys):
     step_traffic.main(["--preset", "4v2-calm", "--num-envs", "2", "--from", "0", "--steps", "1", "--top", "3", "--lines"])
     lines = capsys.readouterr().out.splitlines()
     assert lines[0].startswith("samarl `4v2-calm` over the acoustic network, B = 2") and "whole step" in lines[4]
+
+
+def test_the_bandwidth_table_has_a_row_per_size(capsys):
+    rows = step_traffic.bandwidth(sizes=(16, 64), calls=2)
+    assert [r[0] for r in rows] == ["16", "64"] and all(float(c) > 0 for r in rows for c in r[1:])
+    step_traffic.main(["--bandwidth"])
+    assert "floats per operand" in capsys.readouterr().out
