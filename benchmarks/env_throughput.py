@@ -67,6 +67,8 @@ class Settings:
     min_steps: int = 1
     mpe_batch_sizes: tuple[int, ...] = (1, 16)
     seed: int = 0
+    # > 1: samarl also runs as a `ShardedEnv` of this many worker processes (both network kinds).
+    workers: int = 1
 
 
 @dataclass
@@ -79,6 +81,7 @@ class Stepper:
     step: Callable[[], None]
     # Steps over which the simulator's periodic work repeats; timed runs cover whole periods.
     period: int = 1
+    close: Callable[[], None] = lambda: None  # frees what the simulator holds (worker processes)
 
 
 @dataclass
@@ -133,20 +136,24 @@ def action_pool(num_envs: int, n_agents: int, seed: int = 0) -> torch.Tensor:
     return torch.rand(ACTION_POOL, num_envs, n_agents, 3, generator=gen) * 2 - 1
 
 
-def samarl_stepper(preset: str, num_envs: int, seed: int = 0, network: str | None = None) -> tuple[Stepper, int]:
+def samarl_stepper(preset: str, num_envs: int, seed: int = 0, network: str | None = None,
+                   workers: int = 1) -> tuple[Stepper, int]:
     """samarl's batched environment over the preset's network (`network` None: the acoustic beacon
     network every preset defaults to) or over `network.kind = network`, named `samarl-{network}`;
-    also returns its episode length for the peers."""
+    with `workers` > 1 split over that many processes (`samarl.env.sharded`), named `...-w{workers}`.
+    Also returns its episode length for the peers."""
     overrides = {} if network is None else {"network.kind": network}
-    env = samarl.make_env(preset, num_envs=num_envs, device="cpu", seed=seed, autoreset=True, overrides=overrides)
+    env = samarl.make_env(preset, num_envs=num_envs, device="cpu", seed=seed, autoreset=True, overrides=overrides,
+                          workers=workers)
     env.reset(seed=seed)
     pool = action_pool(num_envs, env.n_agents, seed)
     # Whole periods of the task allocation and of the beacon cycle (the packets of a cycle are
     # sent in a few of its steps), the same for both network kinds so they time the same steps.
     allocation = max(1, round(env.cfg.network.allocation.period_s / env.dt))
     cycle = max(1, round(env.cfg.network.schedule.cycle_s / env.dt))
-    name = "samarl" if network is None else f"samarl-{network}"
-    return Stepper(name, env.n_agents, num_envs, _cycle(pool, env.step), math.lcm(allocation, cycle)), env.max_steps
+    name = ("samarl" if network is None else f"samarl-{network}") + (f"-w{workers}" if workers > 1 else "")
+    close = getattr(env, "close", lambda: None)
+    return Stepper(name, env.n_agents, num_envs, _cycle(pool, env.step), math.lcm(allocation, cycle), close), env.max_steps
 
 
 def vmas_stepper(n_agents: int, num_envs: int, episode_steps: int, seed: int = 0) -> Stepper:
@@ -200,10 +207,24 @@ def measure_case(preset: str, num_envs: int, settings: Settings) -> Case:
     steppers = [ours, ideal, vmas_stepper(ours.n_agents, num_envs, episode_steps, settings.seed)]
     if num_envs in settings.mpe_batch_sizes:
         steppers.append(mpe_stepper(ours.n_agents, num_envs, episode_steps, settings.seed))
+    sharded = []
+    if 1 < settings.workers <= num_envs:
+        sharded = [samarl_stepper(preset, num_envs, settings.seed, network, settings.workers)[0] for network in (None, "ideal")]
+        steppers += sharded
+    try:
+        return _time_case(preset, num_envs, settings, steppers, [ours, ideal] + sharded)
+    finally:
+        for s in steppers:
+            s.close()
+
+
+def _time_case(preset: str, num_envs: int, settings: Settings, steppers: list[Stepper], samarls: list[Stepper]) -> Case:
+    ours = steppers[0]
     per_step = {s.name: warm_up(s.step, settings.warmup, settings.max_s) for s in steppers}
-    # Both network kinds time the same steps, sized for the slower one, so their ratio compares
-    # like with like.
-    per_step[ours.name] = per_step[ideal.name] = max(per_step[ours.name], per_step[ideal.name])
+    # samarl's runs (both network kinds, in one process or several) time the same steps, sized for
+    # the slowest one, so their ratios compare like with like.
+    slowest = max(per_step[s.name] for s in samarls)
+    per_step.update({s.name: slowest for s in samarls})
     results = {}
     for s in steppers:
         steps = settings.steps or steps_for(per_step[s.name], settings.target_s, settings.min_steps, settings.max_s, s.period)
@@ -230,6 +251,17 @@ def table(cases: Sequence[Case], markdown: bool = False) -> str:
     headers = ["agents", "B", "samarl", "VMAS", "MPE2", "samarl/VMAS", "samarl/MPE2"]
     rows = [[str(c.n_agents), str(c.num_envs), c.rate("samarl"), c.rate("vmas"), c.rate("mpe2"),
              c.ratio("vmas"), c.ratio("mpe2")] for c in cases]
+    return format_table(headers, rows, markdown)
+
+
+def workers_table(cases: Sequence[Case], workers: int, markdown: bool = False) -> str:
+    """samarl in one process and in `workers` processes, over both networks, against VMAS."""
+    w = f"-w{workers}"
+    headers = ["preset", "B", "samarl", f"samarl, {workers} workers", "ideal", f"ideal, {workers} workers", "VMAS",
+               f"{workers} workers/VMAS", f"ideal, {workers} workers/VMAS"]
+    rows = [[c.preset, str(c.num_envs), c.rate("samarl"), c.rate("samarl" + w), c.rate("samarl-ideal"),
+             c.rate("samarl-ideal" + w), c.rate("vmas"), c.ratio("vmas", of="samarl" + w),
+             c.ratio("vmas", of="samarl-ideal" + w)] for c in cases if "samarl" + w in c.measurements]
     return format_table(headers, rows, markdown)
 
 
@@ -336,6 +368,9 @@ def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
     p.add_argument("--quick", action="store_true", help="a tiny run: 4v2-calm, B in {1, 16}, 5 steps, one repeat")
     p.add_argument("--json", metavar="PATH", help="write the measurements, the command and the machine to PATH")
     p.add_argument("--markdown", action="store_true", help="print the table as markdown")
+    p.add_argument("--workers", type=int, default=1,
+                   help="> 1: also time samarl split over this many worker processes (make_env(workers=W)), "
+                        "over both networks, at every B >= W")
     p.add_argument("--profile", action="store_true",
                    help="instead, profile samarl's step at the first preset and the largest batch size "
                         "(--steps steps, default 20: one task-allocation period)")
@@ -345,6 +380,8 @@ def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
                    help="with --profile: the steps taken before profiling (default 3, a warm-up; later steps of "
                         "an episode have more collisions under the random actions, see benchmarks/contact_load.py)")
     args = p.parse_args(argv)
+    if args.workers < 1:
+        p.error(f"--workers must be at least 1, got {args.workers}")
     for name, default in (QUICK if args.quick else FULL).items():  # flags given explicitly win
         if getattr(args, name) is None:
             setattr(args, name, default)
@@ -360,7 +397,8 @@ def main(argv: Sequence[str] | None = None) -> list[Case]:
         print(profile(args.presets[0], max(args.batch_sizes), args.steps or 20, network=network, start=args.profile_from))
         return []
     machine = machine_info(packages=("samarl", "vmas", "mpe2", "pettingzoo"))
-    settings = Settings(steps=args.steps, repeats=args.repeats, mpe_batch_sizes=args.mpe_batch_sizes)
+    settings = Settings(steps=args.steps, repeats=args.repeats, mpe_batch_sizes=args.mpe_batch_sizes,
+                        workers=args.workers)
     print(f"{machine['cpu']}, {machine['nproc']} cores, torch {machine['torch']}, {machine['threads']} threads, "
           f"load average {machine['load_average']}", flush=True)
     cases = run(args.presets, args.batch_sizes, settings, log=lambda line: print(line, flush=True))
@@ -370,6 +408,9 @@ def main(argv: Sequence[str] | None = None) -> list[Case]:
     print(table(cases, markdown=args.markdown))
     print("\nThe acoustic beacon network's cost: samarl over it (the presets' default) against the ideal network\n")
     print(network_table(cases, markdown=args.markdown))
+    if args.workers > 1:
+        print(f"\nsamarl in {args.workers} worker processes (make_env(..., workers={args.workers})) against one process\n")
+        print(workers_table(cases, args.workers, markdown=args.markdown))
     if args.json:
         write_json(args.json, as_json(cases, settings, command_line("env_throughput.py", argv), machine))
     return cases

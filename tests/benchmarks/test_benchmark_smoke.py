@@ -44,6 +44,18 @@ def test_the_samarl_steppers_run_the_acoustic_network_and_the_ideal_one():
     assert acoustic.period == ideal.period == 20  # whole allocation periods (20 steps) and 4 s beacon cycles
 
 
+def test_worker_processes_add_a_sharded_samarl_over_both_networks_and_their_table():
+    pytest.importorskip("vmas")
+    settings = env_throughput.Settings(steps=2, repeats=1, warmup=1, mpe_batch_sizes=(), workers=2)
+    case = env_throughput.measure_case("4v2-calm", 2, settings)
+    assert set(case.measurements) == {"samarl", "samarl-ideal", "vmas", "samarl-w2", "samarl-ideal-w2"}
+    assert len({m.steps for name, m in case.measurements.items() if name.startswith("samarl")}) == 1  # the same steps
+    row = env_throughput.workers_table([case], 2).splitlines()[-1].split()
+    assert row[:2] == ["4v2-calm", "2"] and row[-1].endswith("×")
+    one = env_throughput.measure_case("4v2-calm", 1, settings)  # fewer worlds than workers: left out
+    assert "samarl-w2" not in one.measurements and env_throughput.workers_table([one], 2).count("\n") == 1
+
+
 def test_mpe_is_left_out_beyond_its_batch_sizes():
     pytest.importorskip("vmas")
     case = env_throughput.measure_case("4v2-calm", 2, TINY)

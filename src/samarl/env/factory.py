@@ -29,9 +29,11 @@ def make_env(
     seed: int | None = None,
     autoreset: bool = False,
     overrides: Mapping[str, Any] | None = None,
+    workers: int = 1,
     **section_overrides: Any,
 ):
-    """A batched `TrackingEnv` of `num_envs` worlds.
+    """A batched `TrackingEnv` of `num_envs` worlds, or with `workers` > 1 a `ShardedEnv` that
+    steps them in that many processes (CPU only; see `samarl.env.sharded` for what differs).
 
     >>> env = make_env("4v2-calm", num_envs=16, seed=0, reward={"w_track": 2.0})
     >>> result = env.reset()
@@ -39,7 +41,13 @@ def make_env(
     """
     from samarl.env.tracking_env import TrackingEnv
 
+    if workers < 1:
+        raise ValueError(f"workers={workers} must be at least 1")
     cfg = resolve_config(preset, overrides, **section_overrides)
+    if workers > 1:
+        from samarl.env.sharded import ShardedEnv
+
+        return ShardedEnv(cfg, num_envs=num_envs, workers=workers, seed=seed, autoreset=autoreset, device=device)
     return TrackingEnv(cfg, num_envs=num_envs, device=device, seed=seed, autoreset=autoreset)
 
 
