@@ -67,8 +67,10 @@ class Settings:
     min_steps: int = 1
     mpe_batch_sizes: tuple[int, ...] = (1, 16)
     seed: int = 0
-    # > 1: samarl also runs as a `ShardedEnv` of this many worker processes (both network kinds).
+    # > 1: samarl also runs as a `ShardedEnv` of this many worker processes (both network kinds),
+    # polling for `worker_spin_s` seconds before blocking (None: the default, `sharded.SPIN_S`).
     workers: int = 1
+    worker_spin_s: float | None = None
 
 
 @dataclass
@@ -137,14 +139,15 @@ def action_pool(num_envs: int, n_agents: int, seed: int = 0) -> torch.Tensor:
 
 
 def samarl_stepper(preset: str, num_envs: int, seed: int = 0, network: str | None = None,
-                   workers: int = 1) -> tuple[Stepper, int]:
+                   workers: int = 1, worker_spin_s: float | None = None) -> tuple[Stepper, int]:
     """samarl's batched environment over the preset's network (`network` None: the acoustic beacon
     network every preset defaults to) or over `network.kind = network`, named `samarl-{network}`;
     with `workers` > 1 split over that many processes (`samarl.env.sharded`), named `...-w{workers}`.
     Also returns its episode length for the peers."""
     overrides = {} if network is None else {"network.kind": network}
+    sharding = {"workers": workers, "worker_spin_s": worker_spin_s} if workers > 1 else {}
     env = samarl.make_env(preset, num_envs=num_envs, device="cpu", seed=seed, autoreset=True, overrides=overrides,
-                          workers=workers)
+                          **sharding)
     env.reset(seed=seed)
     pool = action_pool(num_envs, env.n_agents, seed)
     # Whole periods of the task allocation and of the beacon cycle (the packets of a cycle are
@@ -209,7 +212,8 @@ def measure_case(preset: str, num_envs: int, settings: Settings) -> Case:
         steppers.append(mpe_stepper(ours.n_agents, num_envs, episode_steps, settings.seed))
     sharded = []
     if 1 < settings.workers <= num_envs:
-        sharded = [samarl_stepper(preset, num_envs, settings.seed, network, settings.workers)[0] for network in (None, "ideal")]
+        sharded = [samarl_stepper(preset, num_envs, settings.seed, network, settings.workers, settings.worker_spin_s)[0]
+                   for network in (None, "ideal")]
         steppers += sharded
     try:
         return _time_case(preset, num_envs, settings, steppers, [ours, ideal] + sharded)
@@ -371,6 +375,8 @@ def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
     p.add_argument("--workers", type=int, default=1,
                    help="> 1: also time samarl split over this many worker processes (make_env(workers=W)), "
                         "over both networks, at every B >= W")
+    p.add_argument("--worker-spin", type=float, metavar="S",
+                   help="with --workers: seconds a process polls its pipe before it blocks (default 0.02; 0 blocks at once)")
     p.add_argument("--profile", action="store_true",
                    help="instead, profile samarl's step at the first preset and the largest batch size "
                         "(--steps steps, default 20: one task-allocation period)")
@@ -382,6 +388,8 @@ def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
     args = p.parse_args(argv)
     if args.workers < 1:
         p.error(f"--workers must be at least 1, got {args.workers}")
+    if args.worker_spin is not None and (args.workers < 2 or args.worker_spin < 0):
+        p.error(f"--worker-spin {args.worker_spin}: needs --workers of 2 or more and 0 seconds or more")
     for name, default in (QUICK if args.quick else FULL).items():  # flags given explicitly win
         if getattr(args, name) is None:
             setattr(args, name, default)
@@ -398,7 +406,7 @@ def main(argv: Sequence[str] | None = None) -> list[Case]:
         return []
     machine = machine_info(packages=("samarl", "vmas", "mpe2", "pettingzoo"))
     settings = Settings(steps=args.steps, repeats=args.repeats, mpe_batch_sizes=args.mpe_batch_sizes,
-                        workers=args.workers)
+                        workers=args.workers, worker_spin_s=args.worker_spin)
     print(f"{machine['cpu']}, {machine['nproc']} cores, torch {machine['torch']}, {machine['threads']} threads, "
           f"load average {machine['load_average']}", flush=True)
     cases = run(args.presets, args.batch_sizes, settings, log=lambda line: print(line, flush=True))

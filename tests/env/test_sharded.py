@@ -123,3 +123,20 @@ def test_a_closed_environment_says_so():
     env.close()  # idempotent
     with pytest.raises(RuntimeError, match="closed"):
         env.step(torch.zeros(2, env.n_agents, 3))
+
+
+def test_processes_that_block_at_once_give_the_same_results():
+    kw = dict(num_envs=3, seed=1, autoreset=True, overrides=SHORT)
+    polling, blocking = (samarl.make_env(PRESET, workers=2, worker_spin_s=s, **kw) for s in (None, 0.0))
+    try:
+        assert (polling.spin_s, blocking.spin_s) == (0.02, 0.0)
+        _assert_same(vars(blocking.reset(seed=4)), vars(polling.reset(seed=4)))
+        for a in torch.rand(3, 3, polling.n_agents, 3, generator=torch.Generator().manual_seed(2)) * 2 - 1:
+            _assert_same(vars(blocking.step(a)), vars(polling.step(a)))
+    finally:
+        polling.close()
+        blocking.close()
+    with pytest.raises(ValueError, match="needs workers > 1"):
+        samarl.make_env(PRESET, num_envs=2, worker_spin_s=0.0)
+    with pytest.raises(ValueError, match="spin_s=-1.0"):
+        samarl.make_env(PRESET, num_envs=2, workers=2, worker_spin_s=-1.0)

@@ -30,10 +30,12 @@ def make_env(
     autoreset: bool = False,
     overrides: Mapping[str, Any] | None = None,
     workers: int = 1,
+    worker_spin_s: float | None = None,
     **section_overrides: Any,
 ):
     """A batched `TrackingEnv` of `num_envs` worlds, or with `workers` > 1 a `ShardedEnv` that
-    steps them in that many processes (CPU only; see `samarl.env.sharded` for what differs).
+    steps them in that many processes (CPU only; see `samarl.env.sharded` for what differs;
+    `worker_spin_s`: how long its processes poll before they block, default `sharded.SPIN_S`).
 
     >>> env = make_env("4v2-calm", num_envs=16, seed=0, reward={"w_track": 2.0})
     >>> result = env.reset()
@@ -43,11 +45,14 @@ def make_env(
 
     if workers < 1:
         raise ValueError(f"workers={workers} must be at least 1")
+    if worker_spin_s is not None and workers == 1:
+        raise ValueError("worker_spin_s applies to worker processes: it needs workers > 1")
     cfg = resolve_config(preset, overrides, **section_overrides)
     if workers > 1:
-        from samarl.env.sharded import ShardedEnv
+        from samarl.env.sharded import SPIN_S, ShardedEnv
 
-        return ShardedEnv(cfg, num_envs=num_envs, workers=workers, seed=seed, autoreset=autoreset, device=device)
+        spin = SPIN_S if worker_spin_s is None else worker_spin_s
+        return ShardedEnv(cfg, num_envs=num_envs, workers=workers, seed=seed, autoreset=autoreset, device=device, spin_s=spin)
     return TrackingEnv(cfg, num_envs=num_envs, device=device, seed=seed, autoreset=autoreset)
 
 

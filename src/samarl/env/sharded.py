@@ -42,21 +42,23 @@ import torch.multiprocessing as mp
 from samarl.env.spec import StepResult
 
 _START_TIMEOUT_S = 300.0  # a worker imports torch and samarl and builds its shard
-# How long a process polls its pipe before it blocks on it. A process that blocks for the few
-# milliseconds between two steps lets its core idle, and on the machine of docs/performance.md the
-# next step then ran about 1.6 times slower in CPU time; polling through short gaps keeps the core
-# busy, and blocking after this long keeps a worker from burning a core while the caller trains.
-_SPIN_S = 0.02
+# How long a process polls its pipe before it blocks on it (the default of `spin_s`). A process
+# that blocks for the few milliseconds between two steps lets its core idle, and on the machine of
+# docs/performance.md the shards then stepped slower ("Worker processes" there); polling through
+# short gaps keeps the cores busy, and blocking after this long keeps a worker from burning a core
+# while the caller does something else (a learner's update).
+SPIN_S = 0.02
 
 
-def _wait(conn, timeout: float | None = None) -> bool:
+def _wait(conn, spin_s: float, timeout: float | None = None) -> bool:
     """Whether `conn` has a message within `timeout` seconds (None: wait as long as it takes),
-    polling for up to `_SPIN_S` before blocking."""
-    deadline = time.perf_counter() + min(_SPIN_S, math.inf if timeout is None else timeout)
+    polling for up to `spin_s` before blocking."""
+    spin = min(spin_s, math.inf if timeout is None else timeout)
+    deadline = time.perf_counter() + spin
     while time.perf_counter() < deadline:
         if conn.poll(0):
             return True
-    return conn.poll(None if timeout is None else max(0.0, timeout - _SPIN_S))
+    return conn.poll(None if timeout is None else max(0.0, timeout - spin))
 
 
 def shard_sizes(num_envs: int, workers: int) -> list[int]:
@@ -70,7 +72,8 @@ def shard_seeds(seed: int, workers: int) -> list[int]:
     return [int(s) for s in np.random.SeedSequence(seed).generate_state(workers, dtype=np.uint32)]
 
 
-def _worker(conn, cfg, num_envs: int, seed: int, autoreset: bool, actions: torch.Tensor, rows: slice) -> None:
+def _worker(conn, cfg, num_envs: int, seed: int, autoreset: bool, actions: torch.Tensor, rows: slice,
+            spin_s: float) -> None:
     """Serve one shard: build its `TrackingEnv`, then answer (command, argument) messages with
     ("ok", payload) or ("error", traceback text) until told to close. A reset or step answers with
     its result packed into this worker's shared-memory arena (`_Arena.pack`)."""
@@ -86,7 +89,7 @@ def _worker(conn, cfg, num_envs: int, seed: int, autoreset: bool, actions: torch
     arena = _Arena()
     while True:
         try:
-            _wait(conn)
+            _wait(conn, spin_s)
             command, argument = conn.recv()
         except EOFError:  # the parent is gone
             return
@@ -176,11 +179,13 @@ class ShardedEnv:
     """B worlds of one scenario in W worker processes; see the module docstring."""
 
     def __init__(self, cfg, num_envs: int, workers: int, seed: int | None = None, autoreset: bool = False,
-                 device: str | torch.device = "cpu"):
+                 device: str | torch.device = "cpu", spin_s: float = SPIN_S):
         if workers < 2:
             raise ValueError(f"workers={workers}: a ShardedEnv needs at least 2 (make_env builds one TrackingEnv for 1)")
         if num_envs < workers:
             raise ValueError(f"num_envs={num_envs} is smaller than workers={workers}: every worker needs a world")
+        if not spin_s >= 0:
+            raise ValueError(f"spin_s={spin_s}: the seconds a process polls before it blocks must be 0 or more")
         if torch.device(device).type != "cpu":
             raise ValueError(f"device={device}: worker processes shard a CPU batch; on a GPU use workers=1")
         from samarl.env.tracking_env import TrackingEnv
@@ -190,6 +195,7 @@ class ShardedEnv:
         self.workers = workers
         self.device = torch.device("cpu")
         self.autoreset = autoreset
+        self.spin_s = float(spin_s)
         self.sizes = shard_sizes(num_envs, workers)
         self.starts = [sum(self.sizes[:w]) for w in range(workers)]
         self.seed = int(seed) if seed is not None else int(torch.randint(2**31, (1,)).item())
@@ -206,7 +212,8 @@ class ShardedEnv:
             for w in range(1, workers):
                 parent, child = ctx.Pipe()
                 rows = slice(self.starts[w], self.starts[w] + self.sizes[w])
-                proc = ctx.Process(target=_worker, args=(child, cfg, self.sizes[w], seeds[w], autoreset, self._actions, rows),
+                proc = ctx.Process(target=_worker, args=(child, cfg, self.sizes[w], seeds[w], autoreset, self._actions, rows,
+                                                         self.spin_s),
                                    daemon=True, name=f"samarl-shard-{w}")
                 proc.start()
                 child.close()
@@ -310,7 +317,7 @@ class ShardedEnv:
         answers, failures = [], []
         for w, (conn, proc) in enumerate(zip(self._conns, self._procs), start=1):
             try:
-                if not _wait(conn, timeout):
+                if not _wait(conn, self.spin_s, timeout):
                     raise TimeoutError(f"no answer within {timeout:g} s")
                 status, payload = conn.recv()
             except (EOFError, OSError, TimeoutError) as exc:
