@@ -2,9 +2,10 @@
 
 `make_env(..., workers=W)` builds a `ShardedEnv`: the B worlds are cut into W contiguous shards
 (sizes differing by at most one), each stepped by a `TrackingEnv`: shard 0 in the calling
-process, the others each in a worker process of their own; the results are put back together, so the object behaves like one `TrackingEnv` of B worlds towards
-the algorithms (`BatchedMultiAgentEnv`: `spec`, `num_envs`, `device`, `reset`, `step`,
-`state_dict`, `load_state_dict`).
+process, the others each in a worker process of their own. The results are put back together,
+so the object behaves like one `TrackingEnv` of B worlds towards the algorithms
+(`BatchedMultiAgentEnv`: `spec`, `num_envs`, `device`, `reset`, `step`, `state_dict`,
+`load_state_dict`).
 
 Why processes: one environment step at B = 1024 runs a few thousand torch operators, most of
 them on [B, N] tensors below torch's intra-op grain size, so a second intra-op thread helps little
@@ -22,7 +23,12 @@ What differs from one `TrackingEnv` of B worlds:
 - CPU only: on a GPU one process already runs the whole batch in parallel.
 
 The W - 1 workers are started with the `spawn` method (a fresh interpreter each, a few seconds) and
-stopped by `close()`, by leaving a `with` block, or when the object is garbage-collected.
+stopped by `close()`, by leaving a `with` block, or when the object is garbage-collected. As with
+any `spawn` process, a script that builds one must do so under `if __name__ == "__main__":`.
+
+It pays at large B only (docs/performance.md, "Worker processes": on the 2-core machine there,
+0.97–1.56× one process's rate at 12v4, B = 1024, and a loss at B <= 256).
+
 Actions travel through a shared-memory buffer, results through one shared-memory buffer per
 worker (`_Arena`); the pipes carry only commands and the layout of each result.
 """
