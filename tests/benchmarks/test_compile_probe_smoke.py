@@ -13,20 +13,11 @@ from benchmarks import compile_probe  # noqa: E402
 
 
 @pytest.mark.skipif(shutil.which("cc") is None and shutil.which("g++") is None, reason="torch.compile needs a C++ compiler")
-def test_the_compiled_substep_gives_the_eager_result():
+@pytest.mark.parametrize("probe", ["substep", "observation"])
+def test_the_compiled_piece_gives_the_eager_result(probe):
     threads = torch.get_num_threads()
     try:
-        diff, ratios = compile_probe.substep(num_envs=4, rounds=1)
-    finally:
-        torch.set_num_threads(threads)
-    assert diff < 1e-3 and len(ratios) == 1 and ratios[0] > 0
-
-
-@pytest.mark.skipif(shutil.which("cc") is None and shutil.which("g++") is None, reason="torch.compile needs a C++ compiler")
-def test_the_compiled_observation_gives_the_eager_result():
-    threads = torch.get_num_threads()
-    try:
-        diff, ratios = compile_probe.observation(num_envs=4, rounds=1)
+        diff, ratios = getattr(compile_probe, probe)(num_envs=4, rounds=1)
     finally:
         torch.set_num_threads(threads)
     assert diff < 1e-3 and len(ratios) == 1 and ratios[0] > 0
