@@ -122,13 +122,13 @@ def table(counter: TrafficCounter, steps: int, top: int, markdown: bool = False)
 BANDWIDTH_SIZES = (12_288, 49_152, 147_456, 442_368, 1_769_472, 7_077_888)
 
 
-def bandwidth(sizes: Sequence[int] = BANDWIDTH_SIZES, calls: int = 100) -> list[list[str]]:
-    """Rows (floats per operand, µs and GB/s of `a * b`, µs and GB/s of `mul(..., out=)`); the
+def bandwidth(sizes: Sequence[int] = BANDWIDTH_SIZES, calls: int = 100) -> list[tuple[int, float, float, float, float]]:
+    """Per size: (floats per operand, µs and GB/s of `a * b`, µs and GB/s of `mul(..., out=)`); the
     bytes of one call are 3 x 4 x floats (two operands read, one result written)."""
     rows = []
     for n in sizes:
         a, b, out = torch.rand(n), torch.rand(n), torch.empty(n)
-        cells = [f"{n:,}"]
+        row = [n]
         for call in (lambda: a * b, lambda: torch.mul(a, b, out=out)):  # noqa: B023
             for _ in range(5):
                 call()
@@ -136,8 +136,8 @@ def bandwidth(sizes: Sequence[int] = BANDWIDTH_SIZES, calls: int = 100) -> list[
             for _ in range(calls):
                 call()
             us = (time.perf_counter() - start) / calls * 1e6
-            cells += [f"{us:.1f}", f"{12 * n / us / 1e3:.1f}"]
-        rows.append(cells)
+            row += [us, 12 * n / us / 1e3]
+        rows.append(tuple(row))
     return rows
 
 
@@ -168,7 +168,9 @@ def main(argv: Sequence[str] | None = None) -> None:
     set_threads(1)
     if args.bandwidth:
         headers = ["floats per operand", "a * b µs", "GB/s", "mul(out=) µs", "GB/s"]
-        print(format_table(headers, bandwidth(), args.markdown))
+        rows = [[f"{n:,}", f"{us:.1f}", f"{gbs:.1f}", f"{us_out:.1f}", f"{gbs_out:.1f}"]
+                for n, us, gbs, us_out, gbs_out in bandwidth()]
+        print(format_table(headers, rows, args.markdown))
         return
     counter = measure(args.preset, args.num_envs, None if args.network == "acoustic" else args.network,
                       args.start, args.steps, lines=args.lines)

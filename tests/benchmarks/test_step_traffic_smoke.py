@@ -32,6 +32,6 @@ def test_the_counts_of_a_step_are_the_same_on_every_run(capsys):
 
 def test_the_bandwidth_table_has_a_row_per_size(capsys):
     rows = step_traffic.bandwidth(sizes=(16, 64), calls=2)
-    assert [r[0] for r in rows] == ["16", "64"] and all(float(c) > 0 for r in rows for c in r[1:])
+    assert [r[0] for r in rows] == [16, 64] and all(x > 0 for r in rows for x in r[1:])
     step_traffic.main(["--bandwidth"])
     assert "floats per operand" in capsys.readouterr().out

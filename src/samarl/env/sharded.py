@@ -182,7 +182,8 @@ def _rebuild(node: tuple, tensors: list[torch.Tensor]) -> Any:
 
 
 class ShardedEnv:
-    """B worlds of one scenario in W worker processes; see the module docstring."""
+    """B worlds of one scenario in W shards, shard 0 in this process and the others in worker
+    processes; see the module docstring."""
 
     def __init__(self, cfg, num_envs: int, workers: int, seed: int | None = None, autoreset: bool = False,
                  device: str | torch.device = "cpu", spin_s: float = SPIN_S):
