@@ -94,6 +94,8 @@ def test_a_saved_state_continues_exactly(sharded):
 def test_bad_input_is_refused_with_what_is_allowed(sharded):
     with pytest.raises(ValueError, match=r"actions must have shape \(5, 4, 3\)"):
         sharded.step(torch.zeros(B, 3, 3))
+    with pytest.raises(ValueError, match="NaN or inf"):
+        sharded.step(torch.full((B, sharded.n_agents, 3), float("nan")))
     with pytest.raises(ValueError, match="shards of sizes"):
         sharded.load_state_dict({"sizes": [4, 1], "shards": []})
     with pytest.raises(AttributeError, match="use workers=1"):

@@ -45,7 +45,7 @@ import numpy as np
 import torch
 import torch.multiprocessing as mp
 
-from samarl.env.spec import StepResult
+from samarl.env.spec import StepResult, as_actions
 
 _START_TIMEOUT_S = 300.0  # a worker imports torch and samarl and builds its shard
 # How long a process polls its pipe before it blocks on it (the default of `spin_s`). A process
@@ -121,7 +121,7 @@ def _worker(conn, cfg, num_envs: int, seed: int, autoreset: bool, actions: torch
 class _Arena:
     """A worker's results in one shared-memory byte buffer, so a step sends only a small
     description through the pipe; torch's own pickling of each tensor into fresh shared memory
-    cost about 50 ms per step here, more than the step itself at small B.
+    cost more than the step itself at small B in a trial.
 
     `pack(tree)` copies every tensor of a result (a `StepResult` with its nested info dicts) into
     the buffer, 64-byte aligned, and returns (layout, buffer if it is new else None); `unpack`
@@ -242,11 +242,7 @@ class ShardedEnv:
         return self._merge(self._results(self._call("reset", seeds)))
 
     def step(self, actions: torch.Tensor) -> StepResult:
-        actions = torch.as_tensor(actions, dtype=torch.float32)
-        expected = (self.num_envs, self.n_agents, 3)
-        if tuple(actions.shape) != expected:
-            raise ValueError(f"actions must have shape {expected} (envs, agents, 3), got {tuple(actions.shape)}")
-        self._actions.copy_(actions)
+        self._actions.copy_(as_actions(actions, self.num_envs, self.n_agents))
         return self._merge(self._results(self._call("step", [None] * self.workers)))
 
     def state_dict(self) -> dict[str, Any]:

@@ -68,3 +68,15 @@ class BatchedMultiAgentEnv(Protocol):
     def reset(self, seed: int | None = None) -> StepResult: ...
 
     def step(self, actions: torch.Tensor) -> StepResult: ...
+
+
+def as_actions(actions, num_envs: int, n_agents: int, device: torch.device | str = "cpu") -> torch.Tensor:
+    """`actions` as a float32 tensor [num_envs, n_agents, 3] on `device`; ValueError naming the shape
+    expected, or the non-finite values, otherwise."""
+    actions = torch.as_tensor(actions, dtype=torch.float32, device=device)
+    expected = (num_envs, n_agents, 3)
+    if tuple(actions.shape) != expected:
+        raise ValueError(f"actions must have shape {expected} (envs, agents, 3), got {tuple(actions.shape)}")
+    if not torch.isfinite(actions).all():
+        raise ValueError("actions contain NaN or inf")
+    return actions

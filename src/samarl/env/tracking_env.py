@@ -37,7 +37,7 @@ from samarl.env.observation import (
 )
 from samarl.env.reward import COMPONENTS, compute_reward
 from samarl.env.scenes import N_SCENES, label_scenes
-from samarl.env.spec import EnvSpec, StepResult
+from samarl.env.spec import EnvSpec, StepResult, as_actions
 from samarl.execution.autopilot import AutopilotState
 from samarl.execution.flags import ErrorFlag, raise_flag
 from samarl.execution.layer import ExecutionLayer
@@ -420,12 +420,7 @@ class TrackingEnv:
     def step(self, actions: torch.Tensor) -> StepResult:
         if not self._initialised:
             raise RuntimeError("call reset() before step()")
-        actions = torch.as_tensor(actions, dtype=torch.float32, device=self.device)
-        expected = (self.num_envs, self.n_agents, 3)
-        if tuple(actions.shape) != expected:
-            raise ValueError(f"actions must have shape {expected} (envs, agents, 3), got {tuple(actions.shape)}")
-        if not torch.isfinite(actions).all():
-            raise ValueError("actions contain NaN or inf")
+        actions = as_actions(actions, self.num_envs, self.n_agents, self.device)
         cfg = self.cfg
         if cfg.episode.failed_auvs:
             due = self.step_count == cfg.episode.fail_at_step

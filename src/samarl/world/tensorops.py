@@ -121,8 +121,8 @@ def smallest_k(values: torch.Tensor, k: int) -> tuple[torch.Tensor, torch.Tensor
     """The k smallest entries along dim 0 of `values` [J, ...], ascending, ties to the lower index:
     (values [k, ...], index [k, ...] long), 1 <= k <= J. Entries must stay below 1e36 in magnitude.
 
-    k rounds of a minimum over dim 0 (vectorised over the other dims, unlike `torch.topk` or a
-    stable `torch.sort` on a short dim, both about twice as slow here); each round takes the first
+    k rounds of a minimum over dim 0 (vectorised over the other dims; `torch.topk` and a stable
+    `torch.sort` along the short dim were slower in a trial on the CPU); each round takes the first
     index at the minimum and lifts that entry out of reach (to 1e37, one `scatter_` on a copy).
     """
     J = values.shape[0]
