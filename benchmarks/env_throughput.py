@@ -261,8 +261,8 @@ def table(cases: Sequence[Case], markdown: bool = False) -> str:
 def workers_table(cases: Sequence[Case], workers: int, markdown: bool = False) -> str:
     """samarl in one process and in `workers` processes, over both networks, against VMAS."""
     w = f"-w{workers}"
-    headers = ["preset", "B", "samarl", f"samarl, {workers} workers", "ideal", f"ideal, {workers} workers", "VMAS",
-               f"{workers} workers/VMAS", f"ideal, {workers} workers/VMAS"]
+    headers = ["preset", "B", "samarl", f"samarl, {workers} processes", "ideal", f"ideal, {workers} processes", "VMAS",
+               f"{workers} processes/VMAS", f"ideal, {workers} processes/VMAS"]
     rows = [[c.preset, str(c.num_envs), c.rate("samarl"), c.rate("samarl" + w), c.rate("samarl-ideal"),
              c.rate("samarl-ideal" + w), c.rate("vmas"), c.ratio("vmas", of="samarl" + w),
              c.ratio("vmas", of="samarl-ideal" + w)] for c in cases if "samarl" + w in c.measurements]
@@ -373,8 +373,8 @@ def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
     p.add_argument("--json", metavar="PATH", help="write the measurements, the command and the machine to PATH")
     p.add_argument("--markdown", action="store_true", help="print the table as markdown")
     p.add_argument("--workers", type=int, default=1,
-                   help="> 1: also time samarl split over this many worker processes (make_env(workers=W)), "
-                        "over both networks, at every B >= W")
+                   help="> 1: also time samarl as one batch in this many processes (make_env(workers=W): the "
+                        "caller and W - 1 workers), over both networks, at every B >= W")
     p.add_argument("--worker-spin", type=float, metavar="S",
                    help="with --workers: seconds a process polls its pipe before it blocks (default 0.02; 0 blocks at once)")
     p.add_argument("--profile", action="store_true",
@@ -417,7 +417,7 @@ def main(argv: Sequence[str] | None = None) -> list[Case]:
     print("\nThe acoustic beacon network's cost: samarl over it (the presets' default) against the ideal network\n")
     print(network_table(cases, markdown=args.markdown))
     if args.workers > 1:
-        print(f"\nsamarl in {args.workers} worker processes (make_env(..., workers={args.workers})) against one process\n")
+        print(f"\nsamarl in {args.workers} processes (make_env(..., workers={args.workers})) against one process\n")
         print(workers_table(cases, args.workers, markdown=args.markdown))
     if args.json:
         write_json(args.json, as_json(cases, settings, command_line("env_throughput.py", argv), machine))
