@@ -9,7 +9,8 @@ import pytest
 import torch
 
 import samarl
-from samarl.env.sharded import ShardedEnv, shard_seeds, shard_sizes
+from samarl.env.seeding import independent_seeds
+from samarl.env.sharded import ShardedEnv, shard_sizes
 
 PRESET, B, W, SEED = "4v2-calm", 5, 2, 3
 SHORT = {"episode.max_steps": 7}  # episodes end, and auto-reset, during the test
@@ -24,7 +25,7 @@ def sharded():
 
 def _shards(seed: int):
     return [samarl.make_env(PRESET, num_envs=n, seed=s, autoreset=True, overrides=SHORT)
-            for n, s in zip(shard_sizes(B, W), shard_seeds(seed, W))]
+            for n, s in zip(shard_sizes(B, W), independent_seeds(seed, W))]
 
 
 def _assert_same(got, want, path="result"):
@@ -67,7 +68,7 @@ def test_each_shard_is_the_environment_of_its_worlds_and_seed(sharded):
     assert isinstance(sharded, ShardedEnv) and sharded.sizes == [3, 2] and sharded.num_envs == B
     shards = _shards(11)
     starts = [0, 3]
-    _assert_same(vars(sharded.reset(seed=11)), _joined([s.reset(seed=seed) for s, seed in zip(shards, shard_seeds(11, W))], starts))
+    _assert_same(vars(sharded.reset(seed=11)), _joined([s.reset(seed=seed) for s, seed in zip(shards, independent_seeds(11, W))], starts))
     gen = torch.Generator().manual_seed(0)
     ended = 0
     for _ in range(16):

@@ -32,13 +32,10 @@ from typing import Any
 import numpy as np
 import torch
 
+from samarl.env.seeding import independent_seeds
 from samarl.env.spec import EnvSpec, StepResult
 
 SCENARIOS = ("simple_spread_v3",)
-
-
-def _copy_seeds(seed: int, num_envs: int) -> list[int]:
-    return [int(np.random.SeedSequence([seed, k]).generate_state(1)[0]) for k in range(num_envs)]
 
 
 def to_mpe_action(actions: np.ndarray) -> np.ndarray:
@@ -136,7 +133,7 @@ class MPEBatchedEnv:
         """Reset every copy; with a seed (or on the first reset) reseed copy k from (seed, k)."""
         if seed is not None:
             self.seed, self._needs_seed = seed, True
-        seeds = _copy_seeds(self.seed, self.num_envs) if self._needs_seed else [None] * self.num_envs
+        seeds = independent_seeds(self.seed, self.num_envs) if self._needs_seed else [None] * self.num_envs
         self._needs_seed = False
         for k, (env, s) in enumerate(zip(self.envs, seeds)):
             obs, _ = env.reset(seed=s)

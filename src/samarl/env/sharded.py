@@ -14,9 +14,9 @@ and, on a machine whose other core is busy, makes every operator wait for it (do
 
 What differs from one `TrackingEnv` of B worlds:
 
-- Shard w draws from its own generator, seeded with `shard_seeds(seed, W)[w]`, so a sharded run is
+- Shard w draws from its own generator, seeded with `independent_seeds(seed, W)[w]`, so a sharded run is
   reproducible for a given (seed, W) but is not the run of `make_env(..., workers=1)` with that
-  seed. Shard w equals, bit for bit, `make_env(num_envs=B_w, seed=shard_seeds(seed, W)[w])` given
+  seed. Shard w equals, bit for bit, `make_env(num_envs=B_w, seed=independent_seeds(seed, W)[w])` given
   the same rows of actions (tests/env/test_sharded.py).
 - Only the policy interface is there: the world's internals (`env.auv`, `env.track`, ...) live in
   the workers, so what reads them, such as the scripted controller, needs `workers=1`.
@@ -41,18 +41,19 @@ import time
 import traceback
 from typing import Any
 
-import numpy as np
 import torch
 import torch.multiprocessing as mp
 
+from samarl.env.seeding import independent_seeds
 from samarl.env.spec import StepResult, as_actions
+from samarl.processes import exit_with_parent
 
 _START_TIMEOUT_S = 300.0  # a worker imports torch and samarl and builds its shard
 # How long a process polls its pipe before it blocks on it (the default of `spin_s`). A process
-# that blocks for the few milliseconds between two steps lets its core idle, and on the machine of
-# docs/performance.md the shards then stepped slower ("Worker processes" there); polling through
-# short gaps keeps the cores busy, and blocking after this long keeps a worker from burning a core
-# while the caller does something else (a learner's update).
+# that blocks for the few milliseconds between two steps lets its core idle; polling through short
+# gaps keeps the cores busy, and blocking after this long keeps a worker from burning a core while
+# the caller does something else (a learner's update). The benchmark shows no gain from it beyond
+# its noise (docs/performance.md, "Worker processes"); 0 turns it off.
 SPIN_S = 0.02
 
 
@@ -73,16 +74,12 @@ def shard_sizes(num_envs: int, workers: int) -> list[int]:
     return [base + (w < extra) for w in range(workers)]
 
 
-def shard_seeds(seed: int, workers: int) -> list[int]:
-    """The generator seed of each shard: independent streams from one seed (numpy's SeedSequence)."""
-    return [int(s) for s in np.random.SeedSequence(seed).generate_state(workers, dtype=np.uint32)]
-
-
 def _worker(conn, cfg, num_envs: int, seed: int, autoreset: bool, actions: torch.Tensor, rows: slice,
             spin_s: float) -> None:
     """Serve one shard: build its `TrackingEnv`, then answer (command, argument) messages with
     ("ok", payload) or ("error", traceback text) until told to close. A reset or step answers with
     its result packed into this worker's shared-memory arena (`_Arena.pack`)."""
+    exit_with_parent()  # a killed caller leaves no worker behind
     torch.set_num_threads(1)
     try:
         from samarl.env.tracking_env import TrackingEnv
@@ -206,7 +203,7 @@ class ShardedEnv:
         self.sizes = shard_sizes(num_envs, workers)
         self.starts = [sum(self.sizes[:w]) for w in range(workers)]
         self.seed = int(seed) if seed is not None else int(torch.randint(2**31, (1,)).item())
-        seeds = shard_seeds(self.seed, workers)
+        seeds = independent_seeds(self.seed, workers)
         self.n_agents = cfg.episode.n_auvs
         self._actions = torch.zeros(num_envs, self.n_agents, 3).share_memory_()
         # Shard 0 is stepped here, in the calling process, while the others step theirs: W shards
@@ -237,8 +234,8 @@ class ShardedEnv:
 
     # ------------------------------------------------------------------ the policy interface
     def reset(self, seed: int | None = None) -> StepResult:
-        """Reset every world; `seed` reseeds every shard (with `shard_seeds(seed, W)`)."""
-        seeds = shard_seeds(int(seed), self.workers) if seed is not None else [None] * self.workers
+        """Reset every world; `seed` reseeds every shard (with `independent_seeds(seed, W)`)."""
+        seeds = independent_seeds(int(seed), self.workers) if seed is not None else [None] * self.workers
         return self._merge(self._results(self._call("reset", seeds)))
 
     def step(self, actions: torch.Tensor) -> StepResult:
