@@ -59,7 +59,8 @@ class NetworkInput:
 
 @dataclasses.dataclass
 class NetworkOutput:
-    """What the nodes have received, as of the end of this step. Valid until the next `exchange`."""
+    """What the nodes have received, as of the end of this step. Valid until the next `exchange`,
+    and read-only: a table the same for every receiver may be an expanded view (the ideal network's)."""
 
     neighbor_pos: torch.Tensor  # [B, N, N, 3] i's last received position of j
     neighbor_vel: torch.Tensor  # [B, N, N, 3]
@@ -183,7 +184,7 @@ class IdealNetwork(Network):
         return NetworkOutput(
             neighbor_pos=inp.pos_est.unsqueeze(1).expand(B, N, N, 3),
             neighbor_vel=inp.vel_est.unsqueeze(1).expand(B, N, N, 3),
-            neighbor_age_s=torch.zeros(B, N, N, device=alive.device),
+            neighbor_age_s=torch.zeros(B, 1, 1, device=alive.device).expand(B, N, N),
             neighbor_known=pair_alive & ~eye,
             target_info=info,
             target_info_vec=vec,
@@ -206,37 +207,35 @@ class IdealNetwork(Network):
 
     def _first_alive_member(self, alive: torch.Tensor) -> torch.Tensor:
         """Head of every cluster under the ideal network: its first live AUV, [B, C] (-1: none)."""
-        N = alive.shape[1]
-        index = torch.arange(N, device=alive.device).view(1, N, 1)
-        member = self.cluster_onehot.bool().unsqueeze(0) & alive.unsqueeze(-1)  # [B, N, C]
-        first = torch.where(member, index, torch.full_like(index, N)).amin(1)  # [B, C]
-        return torch.where(first < N, first, torch.full_like(first, -1))
+        B, N = alive.shape
+        index = torch.arange(N, device=alive.device)
+        score = torch.where(alive, index, N)  # [B, N]: a dead AUV scores past every live one
+        first = torch.full((B, self.n_clusters), N, dtype=torch.long, device=alive.device)
+        first.scatter_reduce_(1, self.cluster.expand(B, N), score, "amin")  # [B, C]
+        return torch.where(first < N, first, -1)
 
     def _cluster_shared_info(self, inp: NetworkInput) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
         """Sum of the other cluster members' information on each AUV's assigned target.
 
         Information-form fusion (Bar-Shalom et al. 2001, §8.5): independent position measurements
         of one target add up as R^-1 and R^-1 z. Summing per (cluster, target) first keeps the
-        cost O(B*N*M) instead of O(B*N*N).
+        cost O(B*N*M) instead of O(B*N*N): one `scatter_add_` of every detection into its
+        (cluster, target) row, one `gather` of each receiver's row, minus its own detection.
         """
         B, N = inp.det_valid.shape
         M = self.n_targets
         w = (inp.det_valid & inp.alive).float()  # [B, N]
-        member = self.cluster_onehot.unsqueeze(0) * w.unsqueeze(-1)  # [B, N, C]
-        of_target = torch.nn.functional.one_hot(inp.det_target, M).float()  # [B, N, M]
-        route = torch.einsum("bnc,bnm->bncm", member, of_target).flatten(2)  # [B, N, C*M]
-        info_cm = torch.einsum("bnk,bnxy->bkxy", route, inp.det_info)  # [B, C*M, 3, 3]
-        vec_cm = torch.einsum("bnk,bnx->bkx", route, inp.det_info_vec)  # [B, C*M, 3]
-        count_cm = route.sum(1)  # [B, C*M]
+        payload = torch.cat([inp.det_info.flatten(2), inp.det_info_vec, torch.ones_like(w).unsqueeze(-1)], -1)
+        payload = payload * w.unsqueeze(-1)  # [B, N, 13]: R^-1, R^-1 z and a count, of the valid detections
+        sender = (self.cluster * M + inp.det_target).unsqueeze(-1).expand(B, N, 13)  # its (cluster, target)
+        sums = torch.zeros(B, self.n_clusters * M, 13, device=w.device).scatter_add_(1, sender, payload)
         assign = inp.head_assignment.clamp(min=0)  # [B, N]
-        flat = self.cluster.view(1, N) * M + assign  # [B, N] receiver's (cluster, target)
-        info = info_cm.gather(1, flat.view(B, N, 1, 1).expand(B, N, 3, 3))
-        vec = vec_cm.gather(1, flat.view(B, N, 1).expand(B, N, 3))
-        count = count_cm.gather(1, flat)
-        own = w * (inp.det_target == assign).float()  # [B, N] own detection is in that sum
-        info = info - own.view(B, N, 1, 1) * inp.det_info
-        vec = vec - own.view(B, N, 1) * inp.det_info_vec
-        valid = (count - own) > 0.5
+        receiver = (self.cluster * M + assign).unsqueeze(-1).expand(B, N, 13)
+        own = (inp.det_target == assign).float().unsqueeze(-1)  # [B, N, 1] own detection is in that sum
+        got = sums.gather(1, receiver) - own * payload  # [B, N, 13]
+        info = got[..., :9].reshape(B, N, 3, 3)
+        vec = got[..., 9:12]
+        valid = got[..., 12] > 0.5
         return info, vec, valid & inp.alive
 
 

@@ -444,7 +444,11 @@ class TrackingEnv:
         )
         self.auv = resolve_collisions(self.auv, collisions, self.obstacles, self.terrain, self.arena_size)
         moved = torch.nonzero(collisions.any.any(dim=-1)).squeeze(-1)
-        if len(moved):
+        if 2 * len(moved) > self.num_envs:
+            # Most worlds: recompute them all, without the gathers and scatters (a world that did not
+            # move gets the same values again).
+            sdf, floor = self.obstacles.signed_distance(self.auv.pos), self.terrain.floor_z(self.auv.pos)
+        elif len(moved):
             sdf[moved] = self.obstacles.select(moved).signed_distance(self.auv.pos[moved])
             floor[moved] = self.terrain.floor_z(self.auv.pos[moved], moved)
         self.current = self.current.step(self.dt, self.generator)
@@ -722,7 +726,10 @@ class TrackingEnv:
             "current": ego.current / CURRENT_SCALE_M_S,
             "last_action": self.last_action,
         }
-        return self.layout.build(parts).mul_(column(as_float(self.alive)))
+        obs = self.layout.build(parts)
+        if not bool(self.alive.all()):  # a lost AUV observes zeros (times 1 would change nothing)
+            obs.mul_(column(as_float(self.alive)))
+        return obs
 
     def _teammates(self, net: NetworkOutput) -> torch.Tensor:
         """The K nearest teammates by last received position (unknown ones last), each as
@@ -739,9 +746,24 @@ class TrackingEnv:
             dist2.addcmul_(gap, gap)
         near2, index = smallest_k(batch_last(dist2), k)  # [k, N, B], teammate j along dim 0
         known = lt(near2, 0.5 * unknown)
-        # Row (b, i, j) of the flattened [B * N * N] tables is the b-th world's i-th AUV's entry on j.
-        rows = (reverse_dims(index) + self._row_base[:, :, None] * N).reshape(-1)  # [B * N * k]
-        pick = lambda t: batch_last(t.reshape(B * N * N, -1).index_select(0, rows).view(B, N, k, -1))  # noqa: E731
+        j = reverse_dims(index)  # [B, N, k]
+        rows, shared_rows = None, None
+
+        def pick(table: torch.Tensor) -> torch.Tensor:  # [B, N, N(, C)] -> [C, k, N, B]
+            nonlocal rows, shared_rows
+            if table.stride(1) == 0:
+                # Every AUV's row is the same (the ideal network's tables are expanded views of a
+                # [B, N, ...] one): pick from that one by (b, j), without materialising [B, N, N].
+                if shared_rows is None:
+                    shared_rows = (j + self._row_base[:, :1, None]).reshape(-1)  # (world, j) in [B * N]
+                flat, at = table[:, 0].reshape(B * N, -1), shared_rows
+            else:
+                # Row (b, i, j) of the flattened [B * N * N] table is the b-th world's i-th AUV's entry on j.
+                if rows is None:
+                    rows = (j + self._row_base[:, :, None] * N).reshape(-1)  # [B * N * k]
+                flat, at = table.reshape(B * N * N, -1), rows
+            return batch_last(flat.index_select(0, at).view(B, N, k, -1))
+
         pos, vel, age = pick(net.neighbor_pos), pick(net.neighbor_vel), pick(net.neighbor_age_s)  # [C, k, N, B]
         own_pos, own_vel = batch_last(ego.pos)[:, None], batch_last(ego.vel_ground)[:, None]  # [3, 1, N, B]
         features = torch.cat([

@@ -105,31 +105,39 @@ def resolve_collisions(
     worlds = torch.nonzero(info.any.any(dim=-1)).squeeze(-1)  # [k]
     if len(worlds) == 0:
         return state
+    every = len(worlds) == state.pos.shape[0]  # then no world is gathered or scattered
+    rows = (lambda t: t) if every else (lambda t: t[worlds])  # noqa: E731
     dtype = state.pos.dtype
     r = info.auv_radius
-    pos = state.pos[worlds]  # [k, N, 3]
-    bumped = info.auv[worlds]
+    pos = state.pos.clone() if every else state.pos[worlds]  # [k, N, 3]
+    bumped = rows(info.auv)
     hulls = torch.nonzero(bumped.any(dim=-1)).squeeze(-1)
     if len(hulls):
         pos[hulls] = _part_hulls(pos[hulls], as_float(bumped[hulls], dtype), r)
     if obstacles.radius.shape[1]:
-        inside = info.obstacle[worlds]
+        inside = rows(info.obstacle)
         stuck = torch.nonzero(inside.any(dim=-1)).squeeze(-1)
-        if len(stuck):
+        if len(stuck) == len(worlds) and every:
+            distance, towards = obstacles.nearest(pos)
+            depth_in = (r + _PUSH_MARGIN_M - distance).clamp_min_(0.0).mul_(as_float(inside, dtype))
+            pos = pos - depth_in[..., None] * towards
+        elif len(stuck):
             distance, towards = obstacles.select(worlds[stuck]).nearest(pos[stuck])
             depth_in = (r + _PUSH_MARGIN_M - distance).clamp_min_(0.0).mul_(as_float(inside[stuck], dtype))
             pos[stuck] = pos[stuck] - depth_in[..., None] * towards
 
-    floor = terrain.floor_z(pos, worlds) + (r + _PUSH_MARGIN_M)
-    z = select(as_float(info.seafloor[worlds], dtype), torch.maximum(pos[..., 2], floor), pos[..., 2])
+    floor = terrain.floor_z(pos, None if every else worlds) + (r + _PUSH_MARGIN_M)
+    z = select(as_float(rows(info.seafloor), dtype), torch.maximum(pos[..., 2], floor), pos[..., 2])
     half = arena_size / 2.0
     pos = torch.stack([pos[..., 0].clamp(-half, half), pos[..., 1].clamp(-half, half), z.clamp_max(0.0)], dim=-1)
 
-    keep = 1.0 - as_float(info.any[worlds], dtype)
-    vel_water = state.vel_water[worlds] * keep[..., None]
-    out = {"pos": pos, "surge": state.surge[worlds] * keep, "vel_water": vel_water,
-           "vel_ground": state.vel_ground[worlds] - state.vel_water[worlds] + vel_water}
+    keep = 1.0 - as_float(rows(info.any), dtype)
+    vel_water = rows(state.vel_water) * keep[..., None]
+    out = {"pos": pos, "surge": rows(state.surge) * keep, "vel_water": vel_water,
+           "vel_ground": rows(state.vel_ground) - rows(state.vel_water) + vel_water}
     # Only these fields change: the others stay shared with `state`.
+    if every:
+        return dataclasses.replace(state, **out)
     return dataclasses.replace(state, **{name: getattr(state, name).index_put((worlds,), value) for name, value in out.items()})
 
 
