@@ -209,9 +209,10 @@ def kf_predict(track: TrackState, dt: float, cfg: TrackerConfig) -> TrackState:
     pos_var = out[:3, :3].diagonal(dim1=0, dim2=1).movedim(-1, 0)  # [3, B, N]
     shrink = (cfg.max_position_std_m / pos_var.clamp_min(1e-30).sqrt()).clamp_max_(1.0)
     shrink = select(m, shrink, torch.ones_like(shrink))
-    out[:3, :3] *= shrink[:, None] * shrink[None, :]  # d_i d_j, so P stays exactly symmetric
-    out[:3, 3:] *= shrink[:, None]
-    out[3:, :3] *= shrink[None, :]
+    if bool((shrink < 1.0).any()):  # only then (a factor of 1 would change nothing)
+        out[:3, :3] *= shrink[:, None] * shrink[None, :]  # d_i d_j, so P stays exactly symmetric
+        out[:3, 3:] *= shrink[:, None]
+        out[3:, :3] *= shrink[None, :]
 
     x_new = torch.empty_like(x, memory_format=torch.contiguous_format)
     torch.addcmul(x[:3], x[3:], dt_m, out=x_new[:3])

@@ -63,9 +63,10 @@ class Terrain(TensorState):
         gy = ((p[1] + offset) / cell).clamp_(0.0, g - 1.0)
         ix, iy = gx.floor().clamp_max_(g - 2.0), gy.floor().clamp_max_(g - 2.0)  # lower corner
         fx, fy = gx - ix, gy - iy
-        corner = (ix * g + iy).long().reshape(b, -1)  # [B, P] index of (ix, iy) in the flat grid
+        corner = (ix * g + iy).long().reshape(b, 1, -1)  # [B, 1, P] index of (ix, iy) in the flat grid
         # The four corners (ix, iy), (ix + 1, iy), (ix, iy + 1), (ix + 1, iy + 1) in one gather.
-        index = torch.cat([corner, corner + g, corner + 1, corner + (g + 1)], dim=1)  # [B, 4P]
+        steps = torch.tensor([0, g, 1, g + 1], device=corner.device).view(1, 4, 1)
+        index = (corner + steps).view(b, -1)  # [B, 4P]
         if worlds is None:
             h = torch.gather(self.heights.reshape(b, g * g), 1, index)
         else:
