@@ -219,20 +219,23 @@ class IdealNetwork(Network):
 
         Information-form fusion (Bar-Shalom et al. 2001, §8.5): independent position measurements
         of one target add up as R^-1 and R^-1 z. Summing per (cluster, target) first keeps the
-        cost O(B*N*M) instead of O(B*N*N): one `scatter_add_` of every detection into its
-        (cluster, target) row, one `gather` of each receiver's row, minus its own detection.
+        cost O(B*N*M) instead of O(B*N*N): every detection added into the row of its world,
+        cluster and target (`index_add_`), each receiver's row read back (`index_select`), minus
+        its own detection.
         """
         B, N = inp.det_valid.shape
         M = self.n_targets
+        CM = self.n_clusters * M
         w = (inp.det_valid & inp.alive).float()  # [B, N]
         payload = torch.cat([inp.det_info.flatten(2), inp.det_info_vec, torch.ones_like(w).unsqueeze(-1)], -1)
-        payload = payload * w.unsqueeze(-1)  # [B, N, 13]: R^-1, R^-1 z and a count, of the valid detections
-        sender = (self.cluster * M + inp.det_target).unsqueeze(-1).expand(B, N, 13)  # its (cluster, target)
-        sums = torch.zeros(B, self.n_clusters * M, 13, device=w.device).scatter_add_(1, sender, payload)
+        payload = payload.mul_(w.unsqueeze(-1)).view(B * N, 13)  # R^-1, R^-1 z and a count, of the valid detections
+        world = torch.arange(B, device=w.device).unsqueeze(-1) * CM
+        sender = (world + self.cluster * M + inp.det_target).view(-1)  # [B * N] its (world, cluster, target) row
+        sums = torch.zeros(B * CM, 13, device=w.device).index_add_(0, sender, payload)
         assign = inp.head_assignment.clamp(min=0)  # [B, N]
-        receiver = (self.cluster * M + assign).unsqueeze(-1).expand(B, N, 13)
-        own = (inp.det_target == assign).float().unsqueeze(-1)  # [B, N, 1] own detection is in that sum
-        got = sums.gather(1, receiver) - own * payload  # [B, N, 13]
+        receiver = (world + self.cluster * M + assign).view(-1)
+        own = (inp.det_target == assign).float().view(B * N, 1)  # own detection is in that sum
+        got = (sums.index_select(0, receiver) - own * payload).view(B, N, 13)
         info = got[..., :9].reshape(B, N, 3, 3)
         vec = got[..., 9:12]
         valid = got[..., 12] > 0.5
