@@ -269,6 +269,35 @@ def workers_table(cases: Sequence[Case], workers: int, markdown: bool = False) -
     return format_table(headers, rows, markdown)
 
 
+def round_ratios(case: Case, simulator: str, of: str) -> list[float]:
+    """`of`'s rate over `simulator`'s in each round of the case (the runs of one round take turns
+    back to back, so a slow spell of the machine that lasts a few seconds hits both)."""
+    a, b = case.measurements[of], case.measurements[simulator]
+    return [(a.num_envs * a.n_agents * a.steps / sa) / (b.num_envs * b.n_agents * b.steps / sb)
+            for sa, sb in zip(a.seconds, b.seconds)]
+
+
+def paired_table(cases: Sequence[Case], markdown: bool = False) -> str:
+    """Every samarl variant against VMAS round by round: the mean ratio with its 95 % t-interval
+    over the rounds, and in how many rounds samarl was the faster."""
+    from samarl.experiments.stats import mean_ci
+
+    headers = ["preset", "B", "samarl variant", "rounds", "mean ratio to VMAS [95 % interval]", "rounds faster"]
+    rows = []
+    for c in cases:
+        if "vmas" not in c.measurements:
+            continue
+        for name in c.measurements:
+            if not name.startswith("samarl"):
+                continue
+            ratios = round_ratios(c, "vmas", of=name)
+            ci = mean_ci(ratios)
+            interval = f"{ci.mean:.2f}× [{ci.low:.2f}, {ci.high:.2f}]" if ci.n > 1 else f"{ci.mean:.2f}×"
+            rows.append([c.preset, str(c.num_envs), name, str(len(ratios)), interval,
+                         f"{sum(r > 1.0 for r in ratios)} of {len(ratios)}"])
+    return format_table(headers, rows, markdown)
+
+
 def network_table(cases: Sequence[Case], markdown: bool = False) -> str:
     """What the acoustic beacon network costs: samarl's rate over it against the ideal network's."""
     headers = ["preset", "B", "samarl (acoustic)", "samarl (ideal)", "acoustic/ideal"]
@@ -285,7 +314,9 @@ def as_json(cases: Sequence[Case], settings: Settings, command: str, machine: di
         "unit": "agent-steps per second: B * N * steps / seconds, median of the repeats",
         "cases": [
             {"preset": c.preset, "n_agents": c.n_agents, "num_envs": c.num_envs, **{
-                name: {"steps": m.steps, "seconds": m.seconds, "agent_steps_per_s": m.rate}
+                name: {"steps": m.steps, "seconds": m.seconds, "agent_steps_per_s": m.rate,
+                       **({"ratio_to_vmas_by_round": round_ratios(c, "vmas", of=name)}
+                          if name.startswith("samarl") and "vmas" in c.measurements else {})}
                 for name, m in c.measurements.items()}}
             for c in cases
         ],
@@ -419,6 +450,8 @@ def main(argv: Sequence[str] | None = None) -> list[Case]:
     if args.workers > 1:
         print(f"\nsamarl in {args.workers} processes (make_env(..., workers={args.workers})) against one process\n")
         print(workers_table(cases, args.workers, markdown=args.markdown))
+    print("\nEvery samarl variant against VMAS, round by round (the simulators take turns in each round)\n")
+    print(paired_table(cases, markdown=args.markdown))
     if args.json:
         write_json(args.json, as_json(cases, settings, command_line("env_throughput.py", argv), machine))
     return cases

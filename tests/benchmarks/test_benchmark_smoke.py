@@ -63,6 +63,17 @@ def test_mpe_is_left_out_beyond_its_batch_sizes():
     assert case.ratio("mpe2") == "—"
 
 
+def test_round_ratios_pair_each_round_and_the_table_counts_the_faster_rounds():
+    M = env_throughput.Measurement
+    case = env_throughput.Case("12v4-calm", 12, 4, {
+        "samarl": M("samarl", 12, 4, steps=10, seconds=[1.0, 2.0, 1.0]),  # 480, 240, 480 agent-steps/s
+        "vmas": M("vmas", 12, 4, steps=5, seconds=[0.25, 0.5, 1.0]),  # 960, 480, 240
+    })
+    assert env_throughput.round_ratios(case, "vmas", of="samarl") == pytest.approx([0.5, 0.5, 2.0])
+    row = env_throughput.paired_table([case]).splitlines()[-1]
+    assert "samarl" in row and "1.00×" in row and "1 of 3" in row  # mean of 0.5, 0.5, 2.0
+
+
 @pytest.fixture
 def keep_threads():
     threads = torch.get_num_threads()
@@ -77,8 +88,9 @@ def test_cli_writes_the_markdown_table_and_json(tmp_path, capsys, keep_threads):
     env_throughput.main(["--quick", "--batch-sizes", "1", "--steps", "2", "--threads", "1",
                          "--markdown", "--json", str(out)])
     printed = capsys.readouterr().out
-    assert "| agents |" in printed and "| acoustic/ideal |" in printed
+    assert "| agents |" in printed and "| acoustic/ideal |" in printed and "rounds faster" in printed
     payload = json.loads(out.read_text())
+    assert len(payload["cases"][0]["samarl-ideal"]["ratio_to_vmas_by_round"]) == 1
     assert payload["machine"]["threads"] == 1 and payload["machine"]["versions"]["vmas"]
     assert payload["cases"][0]["samarl"]["steps"] == 2
     assert "--quick" in payload["command"]
