@@ -272,8 +272,7 @@ class TrackingEnv:
         is_best = (var == torch.gather(best, 1, self.assignment)) & torch.isfinite(var)  # [B, N]
         weight = torch.zeros(B, M, device=self.device)
         x_sum = torch.zeros(B, M, 6, device=self.device)
-        x_sum.index_put_((torch.arange(B, device=self.device).unsqueeze(1).expand(B, N), self.assignment),
-                         self.track.x * is_best.unsqueeze(-1), accumulate=True)
+        x_sum.scatter_add_(1, self.assignment.unsqueeze(-1).expand(B, N, 6), self.track.x * is_best.unsqueeze(-1))
         weight.scatter_add_(1, self.assignment, is_best.float())
         have = weight > 0
         x = x_sum / weight.clamp(min=1).unsqueeze(-1)
@@ -552,11 +551,10 @@ class TrackingEnv:
         are the launch plan's (see `_target_estimates`)."""
         B, N = self.num_envs, self.n_agents
         est_pos, est_vel, est_var, est_age = self._target_estimates(self._head_view(briefing))
+        shapes = {"det_info": (B, N, 3, 3), "det_info_vec": (B, N, 3), "det_valid": (B, N), "det_rel_pos": (B, N, 3)}
         nothing = {
-            "det_info": torch.zeros(B, N, 3, 3, device=self.device),
-            "det_info_vec": torch.zeros(B, N, 3, device=self.device),
-            "det_valid": torch.zeros(B, N, dtype=torch.bool, device=self.device),
-            "det_rel_pos": torch.zeros(B, N, 3, device=self.device),
+            name: torch.zeros(shape, dtype=torch.bool if name == "det_valid" else torch.float32, device=self.device)
+            for name, shape in shapes.items() if name not in measured
         }
         return NetworkInput(
             time_s=self.step_count.float() * self.dt, pos_est=self.ego.pos, vel_est=self.ego.vel_ground,
@@ -739,12 +737,22 @@ class TrackingEnv:
         if k == 0:
             return torch.zeros(B, N, 8 * K, device=self.device)
         ego, unknown = self.ego, 1e30
-        own = [ego.pos[..., c].unsqueeze(-1) for c in range(3)]
-        dist2 = (1.0 - as_float(net.neighbor_known)).mul_(unknown)  # [B, N, N] + squared distance below
-        for c in range(3):
-            gap = net.neighbor_pos[..., c] - own[c]
-            dist2.addcmul_(gap, gap)
-        near2, index = smallest_k(batch_last(dist2), k)  # [k, N, B], teammate j along dim 0
+        shared = net.neighbor_pos.stride(1) == 0  # every AUV's table the same rows (see `pick`)
+        if shared:
+            # The same sums batch-last, [N (j), N (i), B], from the [3, N, B] positions.
+            dist2 = batch_last((1.0 - as_float(net.neighbor_known)).mul_(unknown))
+            mate, own = batch_last(net.neighbor_pos[:, 0]), batch_last(ego.pos)  # [3, N, B]
+            for c in range(3):
+                gap = mate[c, :, None] - own[c, None]
+                dist2.addcmul_(gap, gap)
+        else:
+            own = [ego.pos[..., c].unsqueeze(-1) for c in range(3)]
+            dist2 = (1.0 - as_float(net.neighbor_known)).mul_(unknown)  # [B, N, N] + squared distance below
+            for c in range(3):
+                gap = net.neighbor_pos[..., c] - own[c]
+                dist2.addcmul_(gap, gap)
+            dist2 = batch_last(dist2)
+        near2, index = smallest_k(dist2, k)  # [k, N, B], teammate j along dim 0
         known = lt(near2, 0.5 * unknown)
         j = reverse_dims(index)  # [B, N, k]
         rows, shared_rows = None, None
