@@ -139,6 +139,9 @@ def command_line(script: str, argv: Sequence[str] | None) -> str:
 
 
 def write_json(path: str | Path, payload: dict[str, Any]) -> None:
+    """Write `payload` as JSON atomically: a killed run leaves the old file or the new one, whole."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    path.write_text(json.dumps(payload, indent=2) + "\n")
+    tmp = path.with_name(path.name + ".tmp")
+    tmp.write_text(json.dumps(payload, indent=2) + "\n")
+    tmp.replace(path)

@@ -669,6 +669,8 @@ class TrackingEnv:
         if clearance is None:
             clearance = self._clearance()
         obs = self._observation(net)
+        if not bool(self.alive.all()):  # a lost AUV observes zeros (times 1 would change nothing)
+            obs.mul_(as_float(self.alive).unsqueeze(-1))
         state = self._global_state(net.topology)
         dist = self._dist_to_target()
         scene = label_scenes(
@@ -724,10 +726,7 @@ class TrackingEnv:
             "current": ego.current / CURRENT_SCALE_M_S,
             "last_action": self.last_action,
         }
-        obs = self.layout.build(parts)
-        if not bool(self.alive.all()):  # a lost AUV observes zeros (times 1 would change nothing)
-            obs.mul_(column(as_float(self.alive)))
-        return obs
+        return self.layout.build(parts)
 
     def _teammates(self, net: NetworkOutput) -> torch.Tensor:
         """The K nearest teammates by last received position (unknown ones last), each as
