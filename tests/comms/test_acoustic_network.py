@@ -201,7 +201,7 @@ def test_the_other_clusters_overhear_a_head_too():
 
 def test_followers_act_on_the_last_local_task():
     net = make_network(**LOSSLESS)
-    B, N = 1, 4
+    B = 1
     pos = line_positions(B, [50.0, 60.0, 70.0])
     first = torch.tensor([[0, 0, 1, 1]])
     run(net, pos, steps=3, head_assignment=first)
