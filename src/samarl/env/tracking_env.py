@@ -553,7 +553,7 @@ class TrackingEnv:
         est_pos, est_vel, est_var, est_age = self._target_estimates(self._head_view(briefing))
         shapes = {"det_info": (B, N, 3, 3), "det_info_vec": (B, N, 3), "det_valid": (B, N), "det_rel_pos": (B, N, 3)}
         nothing = {
-            name: torch.zeros(shape, dtype=torch.bool if name == "det_valid" else torch.float32, device=self.device)
+            name: torch.zeros(shape, dtype=torch.bool if name == "det_valid" else None, device=self.device)
             for name, shape in shapes.items() if name not in measured
         }
         return NetworkInput(
