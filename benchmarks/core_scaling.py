@@ -34,19 +34,16 @@ _START_MARGIN_S = 3.0  # after the slower of a pair has built and warmed up its 
 
 
 def _child(preset: str, num_envs: int, network: str, seconds: float, seed: int, start_file: str) -> None:
-    """One process: build, warm up, report ready, wait for the start instant, step, print ms/step."""
+    """One process: build `env_throughput`'s samarl stepper (its environment and its actions), warm
+    up, report ready, wait for the start instant, step, print ms/step."""
     import torch
 
-    import samarl
+    from benchmarks.env_throughput import samarl_stepper
 
     torch.set_num_threads(1)
-    overrides = {"network.kind": network} if network != "acoustic" else {}
-    env = samarl.make_env(preset, num_envs=num_envs, seed=seed, autoreset=True, overrides=overrides)
-    env.reset(seed=seed)
-    gen = torch.Generator().manual_seed(seed)
-    pool = torch.rand(16, num_envs, env.n_agents, 3, generator=gen) * 2 - 1
-    for i in range(20):
-        env.step(pool[i % 16])
+    stepper, _ = samarl_stepper(preset, num_envs, seed, network=None if network == "acoustic" else network)
+    for _ in range(20):
+        stepper.step()
     print("ready", flush=True)
     path = Path(start_file)
     while not path.exists():
@@ -56,7 +53,7 @@ def _child(preset: str, num_envs: int, network: str, seconds: float, seed: int, 
         time.sleep(0.0005)
     begin, steps = time.perf_counter(), 0
     while time.perf_counter() - begin < seconds:
-        env.step(pool[steps % 16])
+        stepper.step()
         steps += 1
     print(json.dumps({"ms_per_step": (time.perf_counter() - begin) / steps * 1e3, "steps": steps}), flush=True)
 

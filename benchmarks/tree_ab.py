@@ -33,6 +33,8 @@ from benchmarks.common import command_line, format_table, machine_info, write_js
 
 REPO = Path(__file__).resolve().parents[1]
 
+# The timing process is written against `make_env` alone (not `env_throughput`'s helpers), so that it
+# runs the same on any older commit's `src`.
 _CHILD = """
 import json, statistics, sys, time, torch, samarl
 preset, num_envs, network, skip, blocks = sys.argv[1], int(sys.argv[2]), sys.argv[3], int(sys.argv[4]), int(sys.argv[5])

@@ -736,13 +736,13 @@ class TrackingEnv:
         if k == 0:
             return torch.zeros(B, N, 8 * K, device=self.device)
         ego, unknown = self.ego, 1e30
-        shared = net.neighbor_pos.stride(1) == 0  # every AUV's table the same rows (see `pick`)
-        if shared:
+        own_bl = batch_last(ego.pos)  # [3, N, B]
+        if net.neighbor_pos.stride(1) == 0:  # every AUV's table the same rows (see `pick`)
             # The same sums batch-last, [N (j), N (i), B], from the [3, N, B] positions.
             dist2 = batch_last((1.0 - as_float(net.neighbor_known)).mul_(unknown))
-            mate, own = batch_last(net.neighbor_pos[:, 0]), batch_last(ego.pos)  # [3, N, B]
+            mate = batch_last(net.neighbor_pos[:, 0])  # [3, N, B]
             for c in range(3):
-                gap = mate[c, :, None] - own[c, None]
+                gap = mate[c, :, None] - own_bl[c, None]
                 dist2.addcmul_(gap, gap)
         else:
             own = [ego.pos[..., c].unsqueeze(-1) for c in range(3)]
@@ -772,7 +772,7 @@ class TrackingEnv:
             return batch_last(flat.index_select(0, at).view(B, N, k, -1))
 
         pos, vel, age = pick(net.neighbor_pos), pick(net.neighbor_vel), pick(net.neighbor_age_s)  # [C, k, N, B]
-        own_pos, own_vel = batch_last(ego.pos)[:, None], batch_last(ego.vel_ground)[:, None]  # [3, 1, N, B]
+        own_pos, own_vel = own_bl[:, None], batch_last(ego.vel_ground)[:, None]  # [3, 1, N, B]
         features = torch.cat([
             (pos - own_pos) * (known / DIST_SCALE_M), (vel - own_vel) * (known / self.v_max),
             age * (known / AGE_SCALE_S), known[None],
