@@ -122,7 +122,7 @@ def smallest_k(values: torch.Tensor, k: int) -> tuple[torch.Tensor, torch.Tensor
     (values [k, ...], index [k, ...] long), 1 <= k <= J. Entries must stay below 1e36 in magnitude.
 
     k rounds of a minimum over dim 0 (vectorised over the other dims; `torch.topk` and a stable
-    `torch.sort` along the short dim were slower in a trial on the CPU); each round takes the first
+    `torch.sort` along the short dim ran slower on the CPU in a trial that is not shipped); each round takes the first
     index at the minimum and lifts that entry out of reach (to 1e37, one `scatter_` on a copy).
     """
     J = values.shape[0]
