@@ -3,25 +3,49 @@
     python benchmarks/compile_probe.py                 # the fused vehicle substep alone (about a minute)
     python benchmarks/compile_probe.py --whole-step    # TrackingEnv.step over the ideal network (minutes)
     python benchmarks/compile_probe.py --observation   # the observation builder alone, compiled whole
+    python benchmarks/compile_probe.py --pieces        # the step with its whole-tracing pieces compiled in place
 
 The substep mode captures the inputs of one execution-layer substep (`autopilot_substep` then
 `auv_substep`) at 12v4-calm, B = 1024, and times that pure function eagerly and compiled
 (`dynamic=False`), alternating, and prints the ratio. The whole-step mode compiles
 `TrackingEnv.step` itself and reports the compile time and the time of a few compiled steps next
 to eager ones. The observation mode compiles `TrackingEnv._observation` whole (`fullgraph=True`:
-it traces as one graph) on the inputs of one step and times it like the substep.
+it traces as one graph) on the inputs of one step and times it like the substep. The pieces mode
+compiles, inside the running step, the pieces named by `--compile` (`PIECES`; by default those that
+trace as one graph at fixed shapes: the two substeps, the observation, the reward and the global
+state; `tracker` adds the filter's functions, which do not trace whole, with graph breaks
+allowed), and times whole steps with the pieces eager and compiled in alternating blocks.
 docs/performance.md ("Tried and set aside: torch.compile") has the results.
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
+import statistics
 import time
 
 import torch
 
 import samarl
+import samarl.env.tracking_env as tracking_env
 import samarl.execution.layer as layer
+from samarl.experiments.stats import mean_ci
+
+# Pieces of the step that `--pieces` can compile in place: (owner, attribute, fullgraph). The
+# first four trace as one graph at the step's fixed shapes. Obstacle and terrain geometry are not
+# offered: they also run on data-dependent subsets of the worlds, a new shape (and a recompile)
+# at nearly every step. The filter's functions write into views and branch on data, so they
+# compile only with graph breaks allowed.
+PIECES = {
+    "substeps": [(layer, "autopilot_substep", True), (layer, "auv_substep", True)],
+    "observation": [(tracking_env.TrackingEnv, "_observation", True)],
+    "reward": [(tracking_env, "compute_reward", True)],
+    "global_state": [(tracking_env.TrackingEnv, "_global_state", True)],
+    "tracker": [(tracking_env, name, False) for name in
+                ("information_form", "from_information_form", "kf_update_position", "kf_update_bearing")],
+}
+DEFAULT_PIECES = ("substeps", "observation", "reward", "global_state")
 
 
 def _env(num_envs: int, network: str | None = None):
@@ -144,13 +168,78 @@ def whole_step(num_envs: int, steps: int) -> None:
           + ", ".join(f"{1000 * t:.0f}" for t in times) + " ms")
 
 
+@contextlib.contextmanager
+def _switchable(pieces: list[str]):
+    """Within the block, each named piece runs compiled while `switch["compiled"]` is true and
+    eagerly otherwise (one `torch.compile(dynamic=False)` per function); restored on exit."""
+    switch = {"compiled": False}
+    saved = []
+
+    def switched(eager, compiled):
+        return lambda *a, **k: (compiled if switch["compiled"] else eager)(*a, **k)
+
+    try:
+        for piece in pieces:
+            for owner, name, fullgraph in PIECES[piece]:
+                eager = owner.__dict__[name]
+                saved.append((owner, name, eager))
+                setattr(owner, name, switched(eager, torch.compile(eager, fullgraph=fullgraph, dynamic=False)))
+        yield switch
+    finally:
+        for owner, name, eager in reversed(saved):
+            setattr(owner, name, eager)
+
+
+def pieces_in_step(num_envs: int, rounds: int, pieces: list[str], skip: int = 150,
+                   block: int = 10) -> tuple[float, list[float]]:
+    """Compile time of the first compiled steps (s) and eager/compiled per round: the median step
+    time of a block of `block` steps with the pieces eager over that of the next block with them
+    compiled, after `skip` eager steps (ideal network, 12v4-calm)."""
+    unknown = sorted(set(pieces) - set(PIECES))
+    if unknown:
+        raise ValueError(f"unknown pieces {unknown}; choose from {sorted(PIECES)}")
+    env, actions = _env(num_envs, network="ideal")
+    count = 0
+
+    def step():
+        nonlocal count
+        started = time.perf_counter()
+        env.step(actions[count % len(actions)])
+        count += 1
+        return time.perf_counter() - started
+
+    with _switchable(pieces) as switch:
+        for _ in range(skip):
+            step()
+        switch["compiled"] = True
+        compile_s = sum(step() for _ in range(3))
+        print(f"compile and the first 3 steps: {compile_s:.1f} s ({', '.join(pieces)})")
+        ratios = []
+        for _ in range(rounds):
+            times = {}
+            for compiled in (False, True):
+                switch["compiled"] = compiled
+                times[compiled] = statistics.median(step() for _ in range(block)) * 1000.0
+            ratios.append(times[False] / times[True])
+            print(f"step at B = {num_envs}: pieces eager {times[False]:.1f} ms, compiled {times[True]:.1f} ms, "
+                  f"eager/compiled {ratios[-1]:.2f}x")
+    ci = mean_ci(ratios)
+    if ci.n > 1:
+        print(f"eager/compiled over {ci.n} rounds: mean {ci.mean:.2f}x [95 %: {ci.low:.2f}, {ci.high:.2f}]")
+    return compile_s, ratios
+
+
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--whole-step", action="store_true", help="compile TrackingEnv.step (minutes)")
     p.add_argument("--observation", action="store_true",
                    help="compile TrackingEnv._observation whole and time it against the eager one")
+    p.add_argument("--pieces", action="store_true",
+                   help="compile pieces of the step in place and time whole steps, eager and compiled alternately")
+    p.add_argument("--compile", default=",".join(DEFAULT_PIECES),
+                   help=f"pieces mode: which pieces, comma-separated, of {', '.join(PIECES)}")
     p.add_argument("--num-envs", type=int, default=1024)
-    p.add_argument("--rounds", type=int, default=3, help="eager/compiled alternations (substep mode)")
+    p.add_argument("--rounds", type=int, default=3, help="eager/compiled alternations (substep, observation and pieces modes)")
     p.add_argument("--steps", type=int, default=3, help="compiled steps timed (whole-step mode)")
     p.add_argument("--threads", type=int, default=1)
     args = p.parse_args(argv)
@@ -159,6 +248,8 @@ def main(argv: list[str] | None = None) -> int:
         whole_step(args.num_envs, args.steps)
     elif args.observation:
         observation(args.num_envs, args.rounds)
+    elif args.pieces:
+        pieces_in_step(args.num_envs, args.rounds, [p for p in args.compile.split(",") if p])
     else:
         substep(args.num_envs, args.rounds)
     return 0
