@@ -11,10 +11,10 @@ The substep mode captures the inputs of one execution-layer substep (`autopilot_
 `TrackingEnv.step` itself and reports the compile time and the time of a few compiled steps next
 to eager ones. The observation mode compiles `TrackingEnv._observation` whole (`fullgraph=True`:
 it traces as one graph) on the inputs of one step and times it like the substep. The pieces mode
-compiles, inside the running step, the pieces named by `--compile` (`PIECES`; by default those that
-trace as one graph at fixed shapes: the two substeps, the observation, the reward and the global
-state; `tracker` adds the filter's functions, which do not trace whole, with graph breaks
-allowed), and times whole steps with the pieces eager and compiled in alternating blocks.
+compiles, inside the running step, the pieces named by `--compile` (`PIECES`, each traced as one
+graph at the step's fixed shapes; by default the two substeps, the observation, the reward and
+the global state; `tracker` adds the filter's four update functions), and times whole steps with
+the pieces eager and compiled in alternating blocks.
 docs/performance.md ("Tried and set aside: torch.compile") has the results.
 """
 
@@ -32,19 +32,19 @@ import samarl.env.tracking_env as tracking_env
 import samarl.execution.layer as layer
 from samarl.experiments.stats import mean_ci
 
-# Pieces of the step that `--pieces` can compile in place: (owner, attribute, fullgraph). The
-# first four trace as one graph at the step's fixed shapes. Obstacle and terrain geometry are not
-# offered: they also run on data-dependent subsets of the worlds, a new shape (and a recompile)
-# at nearly every step. The filter's functions write into views and branch on data, so they
-# compile only with graph breaks allowed.
+# Pieces of the step that `--pieces` can compile in place, as (owner, attribute); each traces as
+# one graph (`fullgraph=True`) at the step's fixed shapes. Not offered: `kf_predict`, whose `out=`
+# writes into non-contiguous views do not trace, and the obstacle and terrain geometry, which also
+# run on data-dependent subsets of the worlds (a new shape, and a recompile, at nearly every step).
 PIECES = {
-    "substeps": [(layer, "autopilot_substep", True), (layer, "auv_substep", True)],
-    "observation": [(tracking_env.TrackingEnv, "_observation", True)],
-    "reward": [(tracking_env, "compute_reward", True)],
-    "global_state": [(tracking_env.TrackingEnv, "_global_state", True)],
-    "tracker": [(tracking_env, name, False) for name in
+    "substeps": [(layer, "autopilot_substep"), (layer, "auv_substep")],
+    "observation": [(tracking_env.TrackingEnv, "_observation")],
+    "reward": [(tracking_env, "compute_reward")],
+    "global_state": [(tracking_env.TrackingEnv, "_global_state")],
+    "tracker": [(tracking_env, name) for name in
                 ("information_form", "from_information_form", "kf_update_position", "kf_update_bearing")],
 }
+# The default: the pieces that made the step shorter compiled (docs/performance.md).
 DEFAULT_PIECES = ("substeps", "observation", "reward", "global_state")
 
 
@@ -171,7 +171,7 @@ def whole_step(num_envs: int, steps: int) -> None:
 @contextlib.contextmanager
 def _switchable(pieces: list[str]):
     """Within the block, each named piece runs compiled while `switch["compiled"]` is true and
-    eagerly otherwise (one `torch.compile(dynamic=False)` per function); restored on exit."""
+    eagerly otherwise (one `torch.compile(fullgraph=True, dynamic=False)` per function); restored on exit."""
     switch = {"compiled": False}
     saved = []
 
@@ -180,10 +180,10 @@ def _switchable(pieces: list[str]):
 
     try:
         for piece in pieces:
-            for owner, name, fullgraph in PIECES[piece]:
+            for owner, name in PIECES[piece]:
                 eager = owner.__dict__[name]
                 saved.append((owner, name, eager))
-                setattr(owner, name, switched(eager, torch.compile(eager, fullgraph=fullgraph, dynamic=False)))
+                setattr(owner, name, switched(eager, torch.compile(eager, fullgraph=True, dynamic=False)))
         yield switch
     finally:
         for owner, name, eager in reversed(saved):

@@ -27,7 +27,7 @@ def test_the_compiled_piece_gives_the_eager_result(probe):
 @pytest.mark.skipif(shutil.which("cc") is None and shutil.which("g++") is None, reason="torch.compile needs a C++ compiler")
 def test_the_pieces_mode_steps_compiled_and_puts_the_eager_pieces_back():
     eager = {(owner, name): owner.__dict__[name] for piece in compile_probe.DEFAULT_PIECES
-             for owner, name, _ in compile_probe.PIECES[piece]}
+             for owner, name in compile_probe.PIECES[piece]}
     threads = torch.get_num_threads()
     try:
         compile_s, ratios = compile_probe.pieces_in_step(num_envs=4, rounds=1, pieces=list(compile_probe.DEFAULT_PIECES),
