@@ -133,3 +133,20 @@ def test_a_vector_error_names_the_first_bad_component_its_first_value_and_its_co
     pos[3, 1] = 0.0
     with pytest.raises(ValueError, match=r"^auv_state\.position\.z=20\.0 .* \(2 elements\)$"):
         q.quantize_auv_state(pos, torch.zeros(4, 3))
+
+
+@pytest.mark.parametrize("fields", [bc.POSITION, bc.VELOCITY3, bc.EST_POSITION, bc.EST_VELOCITY3, bc.DETECTION_OFFSET3,
+                                    bc.COARSE_POSITION], ids=lambda fs: "-".join(f"{f.name}{f.bits}" for f in fs))
+def test_a_vector_quantised_together_equals_its_components_one_by_one(fields):
+    gen = torch.Generator().manual_seed(3)
+    # Inside every component's range (for saturating fields twice as wide), the first 100 rows on
+    # exact half steps, where rounding is decided by the last bit.
+    wide = 2.0 if fields[0].saturate else 1.0
+    x = torch.stack([_uniform(gen, wide * f.lo, wide * f.hi, 4000) for f in fields], -1).double()
+    codes = torch.stack([torch.randint(0, f.top_code, (100,), generator=gen) for f in fields], -1)
+    x[:100] = (codes + torch.tensor([f.offset + 0.5 for f in fields], dtype=torch.float64)) * torch.tensor(
+        [f.step for f in fields], dtype=torch.float64)
+    for dtype in (torch.float64, torch.float32):
+        v = x.to(dtype)
+        want = torch.stack([q.quantize(v[..., k], f) for k, f in enumerate(fields)], -1)
+        assert torch.equal(q.quantize_vector(v, fields, "v"), want)

@@ -8,6 +8,8 @@ The arithmetic is done in float64, as the codec does in Python, and cast back to
 
 from __future__ import annotations
 
+import functools
+
 import torch
 
 from samarl.comms.beacons import (
@@ -56,10 +58,37 @@ def quantize(x: torch.Tensor, field: Field, name: str | None = None) -> torch.Te
 
 
 def quantize_vector(x: torch.Tensor, fields: tuple[Field, ...], name: str) -> torch.Tensor:
-    """x: [..., len(fields)], component k quantised with fields[k]."""
+    """x: [..., len(fields)], component k quantised with fields[k] (the values and errors of
+    `quantize` on each component).
+
+    Fields of one kind (real, neither wrapping nor differing in whether they saturate: every
+    vector of the beacons) are quantised together, their steps, offsets and top codes broadcast
+    along the last axis: a handful of operators instead of a handful per component, the same
+    float64 arithmetic element by element, so the same values.
+    """
     if x.shape[-1] != len(fields):
         raise ValueError(f"{name}: last axis has {x.shape[-1]} components, expected {len(fields)}")
-    return torch.stack([quantize(x[..., k], f, f"{name}.{f.name}") for k, f in enumerate(fields)], dim=-1)
+    first = fields[0]
+    if first.step is None or first.wrap or any(f.step is None or f.wrap or f.saturate != first.saturate for f in fields):
+        return torch.stack([quantize(x[..., k], f, f"{name}.{f.name}") for k, f in enumerate(fields)], dim=-1)
+    step, offset, top = _vector_constants(fields, x.device)
+    x64 = x.to(torch.float64)
+    code = torch.round(x64 / step) - offset
+    bad = ~torch.isfinite(x64)
+    if not first.saturate:
+        bad = bad | (code < 0) | (code > top)
+    if bool(bad.any()):
+        for k, f in enumerate(fields):  # raises naming the first component with a bad element
+            quantize(x[..., k], f, f"{name}.{f.name}")
+    code = torch.minimum(code.clamp_min(0), top)
+    return ((code + offset) * step).to(x.dtype)
+
+
+@functools.lru_cache(maxsize=64)
+def _vector_constants(fields: tuple[Field, ...], device: torch.device) -> tuple[torch.Tensor, ...]:
+    """Steps, offsets and top codes of `fields` as float64 tensors [len(fields)] on `device`."""
+    return tuple(torch.tensor(values, dtype=torch.float64, device=device) for values in (
+        [f.step for f in fields], [float(f.offset) for f in fields], [float(f.top_code) for f in fields]))
 
 
 def quantize_auv_state(pos: torch.Tensor, vel: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
