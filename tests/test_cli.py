@@ -1,0 +1,39 @@
+"""The console command: its help, the preset list, and a reader that leaves early."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+
+import pytest
+
+from samarl import cli
+from samarl.env.config import preset_names
+
+
+def test_help_lists_every_command(capsys):
+    with pytest.raises(SystemExit) as stop:
+        cli.main(["--help"])
+    assert stop.value.code == 0
+    out = capsys.readouterr().out
+    for command in ("scenarios", "demo", "evaluate", "train", "eval", "view", "sweep", "report"):
+        assert f"\n    {command}" in out
+
+
+def test_scenarios_lists_every_preset_with_its_team_and_network(capsys):
+    assert cli.main(["scenarios"]) == 0
+    table = capsys.readouterr().out.split("\n\n")[0].splitlines()[2:]  # below the header and its rule
+    assert [line.split()[0] for line in table] == preset_names()
+    lines = table
+    row = next(line.split() for line in lines if line.startswith("12v4-calm "))
+    assert row[1:3] == ["12", "4"] and row[-1] == "acoustic"
+
+
+def test_a_reader_that_leaves_early_stops_the_command_quietly():
+    # The read end is closed before the command (which imports torch first) writes anything.
+    proc = subprocess.Popen([sys.executable, "-m", "samarl.cli", "scenarios"], stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE)
+    proc.stdout.close()
+    _, err = proc.communicate(timeout=120)
+    assert proc.returncode == 141, err.decode()
+    assert b"Traceback" not in err and b"Exception ignored" not in err, err.decode()
