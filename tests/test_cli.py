@@ -37,3 +37,23 @@ def test_a_reader_that_leaves_early_stops_the_command_quietly():
     _, err = proc.communicate(timeout=120)
     assert proc.returncode == 141, err.decode()
     assert b"Traceback" not in err and b"Exception ignored" not in err, err.decode()
+
+
+@pytest.mark.parametrize("argv", [["train", "--algo", "samarl", "--steps", "-5"], ["evaluate", "--episodes", "0"],
+                                  ["demo", "--seeds", "two"], ["eval", "--episodes", "-1"]])
+def test_a_count_below_one_is_refused_before_anything_runs(argv, capsys):
+    with pytest.raises(SystemExit) as stop:
+        cli.main(argv)
+    assert stop.value.code == 2
+    flag, value = argv[-2], argv[-1]
+    assert f"argument {flag}: expected a whole number of at least 1, got {value}" in capsys.readouterr().err.replace("'", "")
+
+
+def test_a_bad_trainer_setting_names_the_setting_and_leaves_no_run_directory(tmp_path, capsys):
+    run_dir = tmp_path / "run"
+    code = cli.main(["train", "--algo", "samarl", "--preset", "4v2", "--steps", "5", "--num-envs", "2",
+                     "--eval-episodes", "1", "--run-dir", str(run_dir), "--trainer-set", "warmup_steps=-3"])
+    assert code == 2
+    err = capsys.readouterr().err
+    assert "invalid configuration (trainer settings)" in err and "warmup_steps = -3" in err
+    assert not run_dir.exists()

@@ -16,13 +16,24 @@ def _overrides(items: list[str] | None) -> dict:
     return dict(parse_cli_override(text) for text in (items or []))
 
 
+def _count(text: str) -> int:
+    """An argparse type: a whole number of at least 1 (steps, worlds, episodes, seeds, workers, threads)."""
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a whole number of at least 1, got {text!r}") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"expected a whole number of at least 1, got {value}")
+    return value
+
+
 def _add_common(p: argparse.ArgumentParser) -> None:
     p.add_argument("--preset", default="4v2-calm", help="scenario preset (see `samarl scenarios`)")
     p.add_argument("--set", dest="overrides", action="append", metavar="KEY=VALUE",
                    help="override a configuration field, e.g. --set reward.w_track=2.0 (repeatable)")
     p.add_argument("--device", default="cpu")
     p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--threads", type=int, default=1,
+    p.add_argument("--threads", type=_count, default=1,
                    help="torch CPU threads (default 1: the batched kernels are small, and on a busy "
                         "machine more threads mostly wait for each other; see docs/performance.md)")
 
@@ -191,7 +202,7 @@ def _add_pipeline_commands(sub: "argparse._SubParsersAction[argparse.ArgumentPar
     """eval, view and sweep (docs/pipeline.md)."""
     p = sub.add_parser("eval", help="final evaluation of a run (eval_final.json, trajectories.npz), or of a baseline")
     p.add_argument("run", metavar="RUN", nargs="?", help="run directory (from samarl train or samarl sweep)")
-    p.add_argument("--episodes", type=int, default=20, help="evaluation episodes (default 20, SPEC §10's minimum)")
+    p.add_argument("--episodes", type=_count, default=20, help="evaluation episodes (default 20, SPEC §10's minimum)")
     p.add_argument("--seed", type=int, help="evaluation seed (default 2000000 + the run's training seed)")
     p.add_argument("--no-trajectories", action="store_true", help="do not write trajectories.npz")
     p.add_argument("--policy", choices=("checkpoint", "scripted", "random"), default="checkpoint",
@@ -201,14 +212,14 @@ def _add_pipeline_commands(sub: "argparse._SubParsersAction[argparse.ArgumentPar
                    help="override a scenario field of a baseline without RUN (repeatable)")
     p.add_argument("--out", help="directory a baseline's evaluation is written to")
     p.add_argument("--device", default="cpu")
-    p.add_argument("--threads", type=int, default=1, help="torch CPU threads")
+    p.add_argument("--threads", type=_count, default=1, help="torch CPU threads")
     p.set_defaults(func=cmd_eval)
     p = sub.add_parser("view", help="interactive 3-D replay (HTML) of one evaluated episode of a run")
     p.add_argument("run", metavar="RUN", help="run directory (evaluated first when trajectories.npz is missing)")
     p.add_argument("--episode", type=int, default=0, help="which evaluated episode (default 0)")
     p.add_argument("--out", help="HTML file (default RUN/replay_episodeN.html)")
     p.add_argument("--device", default="cpu")
-    p.add_argument("--threads", type=int, default=1, help="torch CPU threads")
+    p.add_argument("--threads", type=_count, default=1, help="torch CPU threads")
     p.set_defaults(func=cmd_view)
     p = sub.add_parser("sweep", help="train and evaluate a grid of runs (algorithm x preset x seed); resumable")
     p.add_argument("--grid", help="TOML grid file (docs/pipeline.md); the options below replace its values")
@@ -216,6 +227,8 @@ def _add_pipeline_commands(sub: "argparse._SubParsersAction[argparse.ArgumentPar
     p.add_argument("--algos", help="comma-separated algorithm names, e.g. maddpg,samarl")
     p.add_argument("--presets", help="comma-separated presets, e.g. 4v2-calm,12v4-calm")
     p.add_argument("--seeds", help="comma-separated training seeds, e.g. 0,1,2")
+    # The counts below are plain integers on purpose: the grid checks them with the file's values
+    # and names the grid key in its error (samarl.experiments.sweep.load_grid).
     p.add_argument("--steps", type=int, help="environment steps of each run (default 100000)")
     p.add_argument("--num-envs", type=int, help="training environments per run (default 16)")
     p.add_argument("--eval-episodes", type=int, help="episodes of every evaluation (default 20)")
@@ -245,26 +258,26 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("demo", help="the main job: train SA-MARL for a few minutes, compare it with the scripted "
                                     "controller and a random policy, write figures and 3-D replays")
     _add_common(p)
-    p.add_argument("--steps", type=int, default=40_000, help="environment steps per seed")
-    p.add_argument("--seeds", type=int, default=2, help="training seeds, SEED to SEED+SEEDS-1, one process each")
-    p.add_argument("--num-envs", type=int, default=16)
-    p.add_argument("--episodes", type=int, default=20, help="final evaluation episodes per policy")
-    p.add_argument("--workers", type=int, default=None, help="processes (default: one per seed)")
+    p.add_argument("--steps", type=_count, default=40_000, help="environment steps per seed")
+    p.add_argument("--seeds", type=_count, default=2, help="training seeds, SEED to SEED+SEEDS-1, one process each")
+    p.add_argument("--num-envs", type=_count, default=16)
+    p.add_argument("--episodes", type=_count, default=20, help="final evaluation episodes per policy")
+    p.add_argument("--workers", type=_count, default=None, help="processes (default: one per seed)")
     p.add_argument("--no-progress", action="store_true")
     p.add_argument("--out", default="out/demo")
     p.set_defaults(func=cmd_demo)
     p = sub.add_parser("evaluate", help="evaluate a non-learning policy (scripted, random, idle) on a preset")
     _add_common(p)
     p.add_argument("--policy", default="scripted")
-    p.add_argument("--episodes", type=int, default=20)
+    p.add_argument("--episodes", type=_count, default=20)
     p.add_argument("--json", help="write per-episode metrics to this JSON file")
     p.set_defaults(func=cmd_evaluate)
     p = sub.add_parser("train", help="train an algorithm on a preset (resumable)")
     _add_common(p)
     p.add_argument("--algo", required=True, help="algorithm name (see samarl.algos.registry.ALGORITHMS)")
-    p.add_argument("--steps", type=int, default=100_000, help="environment steps (transitions summed over envs)")
-    p.add_argument("--num-envs", type=int, default=16)
-    p.add_argument("--eval-episodes", type=int, default=20)
+    p.add_argument("--steps", type=_count, default=100_000, help="environment steps (transitions summed over envs)")
+    p.add_argument("--num-envs", type=_count, default=16)
+    p.add_argument("--eval-episodes", type=_count, default=20)
     p.add_argument("--run-dir", help="run directory (default runs/ALGO-PRESET-sSEED)")
     p.add_argument("--resume", action="store_true", help="continue from the run directory's last checkpoint")
     p.add_argument("--algo-set", dest="algo_overrides", action="append", metavar="KEY=VALUE",

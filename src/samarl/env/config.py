@@ -203,7 +203,9 @@ def parse_cli_override(text: str) -> tuple[str, Any]:
         return key.strip(), raw
 
 
-def _format_validation_error(source: str, exc: ValidationError, model: type[StrictModel]) -> str:
+def format_validation_error(source: str, exc: ValidationError, model: type[StrictModel]) -> str:
+    """A `ConfigError` message from pydantic's errors: per error the field, the value given and
+    what is allowed (for an unknown key, the keys allowed there)."""
     lines = [f"invalid configuration ({source}):"]
     for err in exc.errors():
         loc = ".".join(str(p) for p in err["loc"])
@@ -234,7 +236,7 @@ def validate_config(data: Mapping[str, Any], source: str = "configuration") -> S
     try:
         return ScenarioConfig.model_validate(dict(data))
     except ValidationError as exc:
-        raise ConfigError(_format_validation_error(source, exc, ScenarioConfig)) from None
+        raise ConfigError(format_validation_error(source, exc, ScenarioConfig)) from None
 
 
 def load_config(

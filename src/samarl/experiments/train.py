@@ -19,10 +19,12 @@ from pathlib import Path
 from typing import Any, Mapping
 
 import numpy as np
+from pydantic import ValidationError
 
 from samarl.algos.core.base import OffPolicyAlgorithm
 from samarl.algos.core.trainer import Trainer, TrainerConfig
 from samarl.algos.registry import make_algorithm
+from samarl.env.config import ConfigError, format_validation_error
 from samarl.env.factory import resolve_config
 from samarl.env.tracking_env import TrackingEnv
 from samarl.experiments.evaluate import run_episodes
@@ -89,10 +91,13 @@ def train(
         # Random warm-up actions fill a replay buffer; an on-policy algorithm learns only from
         # actions it sampled itself, so it starts without warm-up unless told otherwise.
         warmup = {} if isinstance(algo, OffPolicyAlgorithm) else {"warmup_steps": 0}
-        trainer_cfg = TrainerConfig.model_validate({
-            "total_env_steps": total_env_steps, "num_envs": num_envs, "eval_episodes": eval_episodes,
-            "seed": seed, "run_dir": str(run_dir), "progress": progress, **warmup, **(trainer_overrides or {}),
-        })
+        try:
+            trainer_cfg = TrainerConfig.model_validate({
+                "total_env_steps": total_env_steps, "num_envs": num_envs, "eval_episodes": eval_episodes,
+                "seed": seed, "run_dir": str(run_dir), "progress": progress, **warmup, **(trainer_overrides or {}),
+            })
+        except ValidationError as exc:
+            raise ConfigError(format_validation_error("trainer settings", exc, TrainerConfig)) from None
         run_dir.mkdir(parents=True, exist_ok=True)
         write_json_atomic(run_dir / "scenario.json", cfg.model_dump(mode="json"))
         trainer = Trainer(trainer_cfg, algo, env, evaluate, metadata={"preset": preset, "device": device})
