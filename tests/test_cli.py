@@ -57,3 +57,18 @@ def test_a_bad_trainer_setting_names_the_setting_and_leaves_no_run_directory(tmp
     err = capsys.readouterr().err
     assert "invalid configuration (trainer settings)" in err and "warmup_steps = -3" in err
     assert not run_dir.exists()
+
+
+def test_resume_without_a_checkpoint_says_it_starts_a_new_run(tmp_path, capsys, monkeypatch):
+    import samarl.experiments.train as train_module
+
+    calls = []
+    monkeypatch.setattr(train_module, "train", lambda *args, **kwargs: calls.append(kwargs) or {})  # the message only
+    run_dir = tmp_path / "fresh"
+    assert cli.main(["train", "--algo", "samarl", "--run-dir", str(run_dir), "--resume"]) == 0
+    assert f"no checkpoint in {run_dir} to resume from: starting a new run there" in capsys.readouterr().err
+    assert calls[0]["resume"] and calls[0]["run_dir"] == str(run_dir)
+    run_dir.mkdir()
+    (run_dir / "checkpoint.pt").write_bytes(b"")
+    assert cli.main(["train", "--algo", "samarl", "--run-dir", str(run_dir), "--resume"]) == 0
+    assert "no checkpoint" not in capsys.readouterr().err

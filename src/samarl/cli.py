@@ -106,12 +106,16 @@ def cmd_demo(args: argparse.Namespace) -> int:
     print("open replay.html in a browser (it works offline); `samarl view RUN` draws another episode")
     return 0
 
+
 def cmd_train(args: argparse.Namespace) -> int:
     from samarl.experiments.train import train
 
     trainer_overrides = _overrides(args.trainer_overrides)
+    run_dir = args.run_dir or f"runs/{args.algo}-{args.preset}-s{args.seed}"
+    if args.resume and not os.path.exists(os.path.join(run_dir, "checkpoint.pt")):
+        print(f"samarl: no checkpoint in {run_dir} to resume from: starting a new run there", file=sys.stderr)
     summary = train(
-        args.algo, args.preset, seed=args.seed, run_dir=args.run_dir or f"runs/{args.algo}-{args.preset}-s{args.seed}",
+        args.algo, args.preset, seed=args.seed, run_dir=run_dir,
         total_env_steps=args.steps, num_envs=args.num_envs, eval_episodes=args.eval_episodes,
         scenario_overrides=_overrides(args.overrides), algo_overrides=_overrides(args.algo_overrides),
         trainer_overrides=trainer_overrides, device=args.device, resume=args.resume,
