@@ -179,3 +179,26 @@ def test_teammate_features_read_shared_tables_as_their_materialised_copies():
     gaps[0] = float("inf")  # not itself
     nearest = gaps.norm(dim=-1).argmin()
     assert torch.allclose(mates[1, 0, :3] * 100.0, gaps[nearest], atol=1e-4)
+
+
+@pytest.mark.parametrize("num_envs", [0, -3, 2.5, True, "4"])
+def test_a_batch_size_that_is_not_a_whole_number_of_at_least_one_is_refused(num_envs):
+    with pytest.raises(ValueError, match=r"num_envs=.* must be a whole number of at least 1"):
+        samarl.make_env("4v2-calm", num_envs=num_envs)
+
+
+def test_a_numpy_integer_batch_size_is_a_batch_size():
+    import numpy as np
+
+    assert samarl.make_env("4v2-calm", num_envs=np.int64(3)).num_envs == 3
+
+
+@pytest.mark.skipif(torch.cuda.is_available(), reason="this machine has CUDA")
+def test_cuda_without_a_cuda_device_names_the_device_and_the_way_out():
+    with pytest.raises(ValueError, match=r"device='cuda': torch .* sees no CUDA device .* use device='cpu'"):
+        samarl.make_env("4v2-calm", device="cuda")
+
+
+def test_a_device_torch_does_not_know_is_named():
+    with pytest.raises(ValueError, match=r"device='gpu' is not a torch device"):
+        samarl.make_env("4v2-calm", device="gpu")

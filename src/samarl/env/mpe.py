@@ -33,7 +33,7 @@ import numpy as np
 import torch
 
 from samarl.env.seeding import independent_seeds
-from samarl.env.spec import EnvSpec, StepResult
+from samarl.env.spec import EnvSpec, StepResult, usable_device
 
 SCENARIOS = ("simple_spread_v3",)
 
@@ -62,7 +62,7 @@ class MPEBatchedEnv:
             raise ValueError(f"unknown MPE scenario {name!r}; supported: {', '.join(SCENARIOS)}")
         from mpe2 import simple_spread_v3
 
-        self.num_envs, self.device, self.seed = num_envs, torch.device(device), seed
+        self.num_envs, self.device, self.seed = num_envs, usable_device(device), seed
         self.local_ratio, self.max_cycles = local_ratio, max_cycles
         self.envs = [
             simple_spread_v3.parallel_env(N=n_agents, max_cycles=max_cycles, continuous_actions=True, local_ratio=local_ratio)

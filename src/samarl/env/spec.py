@@ -80,3 +80,22 @@ def as_actions(actions, num_envs: int, n_agents: int, device: torch.device | str
     if not torch.isfinite(actions).all():
         raise ValueError("actions contain NaN or inf")
     return actions
+
+
+def usable_device(device: torch.device | str) -> torch.device:
+    """`device` as a `torch.device`, or a ValueError saying why it cannot be used here: a CUDA
+    device with a torch build or machine that has none (a CPU-only build cannot even seed a CUDA
+    generator), or a CUDA index beyond the devices present."""
+    try:
+        dev = torch.device(device)
+    except (RuntimeError, TypeError) as exc:
+        raise ValueError(f"device={device!r} is not a torch device ({exc}); use 'cpu' or 'cuda'") from None
+    if dev.type == "cuda":
+        if not torch.cuda.is_available():
+            raise ValueError(
+                f"device={device!r}: torch {torch.__version__} sees no CUDA device (torch.cuda.is_available() is "
+                "False); use device='cpu', or install a CUDA build of torch (README, 'PyTorch')")
+        if dev.index is not None and dev.index >= torch.cuda.device_count():
+            raise ValueError(f"device={device!r}: there are {torch.cuda.device_count()} CUDA devices (0 to "
+                             f"{torch.cuda.device_count() - 1})")
+    return dev

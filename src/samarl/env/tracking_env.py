@@ -18,6 +18,7 @@ at reset, on its period and after a fault.
 from __future__ import annotations
 
 import math
+import numbers
 from typing import Any
 
 import numpy as np
@@ -37,7 +38,7 @@ from samarl.env.observation import (
 )
 from samarl.env.reward import COMPONENTS, compute_reward
 from samarl.env.scenes import N_SCENES, label_scenes
-from samarl.env.spec import EnvSpec, StepResult, as_actions
+from samarl.env.spec import EnvSpec, StepResult, as_actions, usable_device
 from samarl.execution.autopilot import AutopilotState
 from samarl.execution.flags import ErrorFlag, raise_flag
 from samarl.execution.layer import ExecutionLayer
@@ -68,11 +69,11 @@ class TrackingEnv:
         seed: int | None = None,
         autoreset: bool = False,
     ):
-        if num_envs < 1:
-            raise ValueError(f"num_envs={num_envs} must be at least 1")
+        if isinstance(num_envs, bool) or not isinstance(num_envs, numbers.Integral) or num_envs < 1:
+            raise ValueError(f"num_envs={num_envs!r} must be a whole number of at least 1")
         self.cfg = cfg
-        self.num_envs = num_envs
-        self.device = torch.device(device)
+        self.num_envs = int(num_envs)
+        self.device = usable_device(device)
         self.autoreset = autoreset
         self.n_agents = cfg.episode.n_auvs
         self.n_targets = cfg.episode.n_targets

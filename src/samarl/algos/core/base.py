@@ -22,7 +22,7 @@ from samarl.algos.core.config import OffPolicyConfig
 from samarl.algos.core.replay import ReplayBuffer, TransitionBatch
 from samarl.algos.core.seeding import derive_seed, make_generator
 from samarl.configbase import StrictModel
-from samarl.env.spec import EnvSpec, StepResult
+from samarl.env.spec import EnvSpec, StepResult, usable_device
 
 
 class AlgorithmBase:
@@ -31,7 +31,7 @@ class AlgorithmBase:
     checkpointed: ClassVar[tuple[str, ...]] = ()
 
     def __init__(self, spec: EnvSpec, config: StrictModel, *, device: torch.device | str = "cpu", seed: int = 0) -> None:
-        self.spec, self.config, self.device, self.seed = spec, config, torch.device(device), seed
+        self.spec, self.config, self.device, self.seed = spec, config, usable_device(device), seed
         # Exploration noise and minibatch draws; network initialisation uses `init_seed`.
         self.generator = make_generator(derive_seed(seed, 1), self.device)
         self.init_seed = derive_seed(seed, 0)
