@@ -37,3 +37,21 @@ def test_state_has_the_declared_shape():
     env = samarl.make_parallel_env("12v4-calm")
     env.reset(seed=0)
     assert env.state().shape == env.state_space.shape
+
+
+def test_a_bad_action_names_the_agent_and_what_is_allowed():
+    env = samarl.make_parallel_env("4v2-calm")
+    env.reset(seed=0)
+    actions = {a: np.zeros(3, np.float32) for a in env.agents}
+    with pytest.raises(ValueError, match=r"the action of auv_1 must hold 3 values .*got shape \(2,\)"):
+        env.step({**actions, "auv_1": np.zeros(2, np.float32)})
+    with pytest.raises(ValueError, match=r"actions for unknown agents \['auv_9'\]"):
+        env.step({**actions, "auv_9": np.zeros(3, np.float32)})
+
+
+def test_a_misplaced_keyword_is_named_as_neither_parameter_nor_section():
+    with pytest.raises(TypeError, match=r"unexpected keyword argument 'seed': .*configuration section \(episode, "):
+        samarl.make_parallel_env("4v2-calm", seed=0)
+    with pytest.raises(TypeError, match=r"unexpected keyword argument 'num_env'"):
+        samarl.make_env("4v2-calm", num_env=3)
+    assert samarl.make_env("4v2-calm", reward__w_track=2.0).cfg.reward.w_track == 2.0

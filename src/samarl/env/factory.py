@@ -17,7 +17,15 @@ def resolve_config(
     """Preset plus overrides. `overrides` may use dotted keys; keyword overrides are whole
     sections as mappings (``reward={"w_track": 2.0}``) or ``section__field=value``."""
     merged: dict[str, Any] = dict(overrides or {})
+    sections = set(ScenarioConfig.model_fields)
     for key, value in section_overrides.items():
+        if key.split("__")[0] not in sections:
+            # Most likely a misspelt or misplaced argument (`num_env=`, `seed=` to the PettingZoo
+            # builder), not a configuration section: say both.
+            raise TypeError(
+                f"unexpected keyword argument {key!r}: a keyword here is either a parameter of the builder or a "
+                f"configuration section ({', '.join(sorted(sections))}, or section__field)"
+            )
         merged[key.replace("__", ".")] = value
     return load_config(preset, merged)
 

@@ -69,8 +69,12 @@ class TrackingParallelEnv(ParallelEnv):
             raise ValueError(f"actions for unknown agents {sorted(unknown)}; agents are {self.agents}")
         act = np.zeros((1, len(self.possible_agents), 3), np.float32)
         for i, a in enumerate(self.possible_agents):
-            if a in actions:
-                act[0, i] = np.asarray(actions[a], np.float32).reshape(3)
+            if a in actions:  # an agent without an action holds still (zero setpoints)
+                given = np.asarray(actions[a], np.float32)
+                if given.size != 3:
+                    raise ValueError(f"the action of {a} must hold 3 values (the action space {self.action_space(a)}), "
+                                     f"got shape {given.shape}")
+                act[0, i] = given.reshape(3)
         result = self._env.step(torch.from_numpy(act))
         obs = self._split(result.obs)
         rew = result.reward[0].cpu().numpy()
