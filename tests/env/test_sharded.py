@@ -143,3 +143,8 @@ def test_processes_that_block_at_once_give_the_same_results():
         samarl.make_env(PRESET, num_envs=2, worker_spin_s=0.0)
     with pytest.raises(ValueError, match="spin_s=-1.0"):
         samarl.make_env(PRESET, num_envs=2, workers=2, worker_spin_s=-1.0)
+
+
+def test_a_fractional_batch_size_is_refused_before_any_worker_starts():
+    with pytest.raises(ValueError, match=r"num_envs=2.5 must be a whole number of at least 1"):
+        samarl.make_env(PRESET, num_envs=2.5, workers=2)

@@ -46,7 +46,7 @@ import torch
 import torch.multiprocessing as mp
 
 from samarl.env.seeding import independent_seeds
-from samarl.env.spec import StepResult, as_actions
+from samarl.env.spec import StepResult, as_actions, batch_size
 from samarl.processes import exit_with_parent
 
 _START_TIMEOUT_S = 300.0  # a worker imports torch and samarl and builds its shard
@@ -185,6 +185,7 @@ class ShardedEnv:
 
     def __init__(self, cfg, num_envs: int, workers: int, seed: int | None = None, autoreset: bool = False,
                  device: str | torch.device = "cpu", spin_s: float = SPIN_S):
+        num_envs = batch_size(num_envs)
         if workers < 2:
             raise ValueError(f"workers={workers}: a ShardedEnv needs at least 2 (make_env builds one TrackingEnv for 1)")
         if num_envs < workers:

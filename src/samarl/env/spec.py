@@ -7,6 +7,7 @@ code trains on the AUV tracking environment and on the PettingZoo/MPE2 validatio
 from __future__ import annotations
 
 import dataclasses
+import numbers
 from typing import Any, Protocol
 
 import torch
@@ -80,6 +81,14 @@ def as_actions(actions, num_envs: int, n_agents: int, device: torch.device | str
     if not torch.isfinite(actions).all():
         raise ValueError("actions contain NaN or inf")
     return actions
+
+
+def batch_size(num_envs: Any) -> int:
+    """`num_envs` as an int, or a ValueError naming it when it is not a whole number of at least 1
+    (a bool is not; a numpy integer is)."""
+    if isinstance(num_envs, bool) or not isinstance(num_envs, numbers.Integral) or num_envs < 1:
+        raise ValueError(f"num_envs={num_envs!r} must be a whole number of at least 1")
+    return int(num_envs)
 
 
 def usable_device(device: torch.device | str) -> torch.device:

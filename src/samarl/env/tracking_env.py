@@ -18,7 +18,6 @@ at reset, on its period and after a fault.
 from __future__ import annotations
 
 import math
-import numbers
 from typing import Any
 
 import numpy as np
@@ -38,7 +37,7 @@ from samarl.env.observation import (
 )
 from samarl.env.reward import COMPONENTS, compute_reward
 from samarl.env.scenes import N_SCENES, label_scenes
-from samarl.env.spec import EnvSpec, StepResult, as_actions, usable_device
+from samarl.env.spec import EnvSpec, StepResult, as_actions, batch_size, usable_device
 from samarl.execution.autopilot import AutopilotState
 from samarl.execution.flags import ErrorFlag, raise_flag
 from samarl.execution.layer import ExecutionLayer
@@ -69,10 +68,8 @@ class TrackingEnv:
         seed: int | None = None,
         autoreset: bool = False,
     ):
-        if isinstance(num_envs, bool) or not isinstance(num_envs, numbers.Integral) or num_envs < 1:
-            raise ValueError(f"num_envs={num_envs!r} must be a whole number of at least 1")
         self.cfg = cfg
-        self.num_envs = int(num_envs)
+        self.num_envs = batch_size(num_envs)
         self.device = usable_device(device)
         self.autoreset = autoreset
         self.n_agents = cfg.episode.n_auvs
