@@ -193,7 +193,14 @@ def test_a_grid_file_gives_the_grid_and_flags_replace_its_values(tmp_path):
 def test_a_grid_file_with_an_unknown_key_names_it(tmp_path):
     path = tmp_path / "grid.toml"
     path.write_text('algos = ["mappo"]\npresets = ["4v2"]\nseeds = [0]\nepisodes = 3\n')
-    with pytest.raises(ConfigError, match="episodes: unknown key; allowed: algo_set, algos, eval_episodes"):
+    with pytest.raises(ConfigError, match="episodes: unknown key; allowed keys here: algo_set, algos, eval_episodes"):
+        load_grid(path)
+
+
+def test_an_unknown_key_inside_an_algorithms_overrides_lists_the_keys_allowed_there(tmp_path):
+    path = tmp_path / "grid.toml"
+    path.write_text('algos = ["maddpg"]\npresets = ["4v2"]\nseeds = [0]\n[per_algo.maddpg]\nalgoset = {}\n')
+    with pytest.raises(ConfigError, match=r"per_algo\.maddpg\.algoset: unknown key; allowed keys here: algo_set, trainer_set$"):
         load_grid(path)
 
 

@@ -8,9 +8,11 @@ value and what is allowed.
 
 from __future__ import annotations
 
+import collections.abc
 import copy
 import json
 import tomllib
+import typing
 from importlib import resources
 from typing import Any, Literal, Mapping
 
@@ -213,8 +215,7 @@ def format_validation_error(source: str, exc: ValidationError, model: type[Stric
         msg = err["msg"]
         if err["type"] == "extra_forbidden":
             allowed = _allowed_keys(model, err["loc"][:-1])
-            msg = f"unknown key; allowed keys here: {', '.join(allowed)}"
-            lines.append(f"  {loc}: {msg}")
+            lines.append(f"  {loc}: unknown key" + (f"; allowed keys here: {', '.join(allowed)}" if allowed else ""))
             continue
         shown = json.dumps(value, default=str) if not isinstance(value, dict) else "{...}"
         lines.append(f"  {loc or '<root>'} = {shown}: {msg}")
@@ -222,13 +223,19 @@ def format_validation_error(source: str, exc: ValidationError, model: type[Stric
 
 
 def _allowed_keys(model: type[StrictModel], loc: tuple[Any, ...]) -> list[str]:
+    """The keys (aliases where a field has one) of the model at `loc`, through mappings of models
+    (`dict[str, Model]`: a key there selects an entry); none where `loc` leads elsewhere."""
     current: Any = model
     for part in loc:
-        field = getattr(current, "model_fields", {}).get(part)
+        if typing.get_origin(current) in (dict, collections.abc.Mapping):
+            current = typing.get_args(current)[1]
+            continue
+        fields = getattr(current, "model_fields", {})
+        field = fields.get(part) or next((f for f in fields.values() if f.alias == part), None)
         if field is None:
             return []
         current = field.annotation
-    return sorted(getattr(current, "model_fields", {}).keys())
+    return sorted(field.alias or name for name, field in getattr(current, "model_fields", {}).items())
 
 
 def validate_config(data: Mapping[str, Any], source: str = "configuration") -> ScenarioConfig:

@@ -42,7 +42,7 @@ from samarl.algos.core.trainer import TrainerConfig
 from samarl.algos.maa3c import default_worker_count
 from samarl.algos.registry import ALGORITHMS, algorithm_class, algorithm_config
 from samarl.configbase import StrictModel
-from samarl.env.config import ConfigError, deep_merge, dotted_to_nested
+from samarl.env.config import ConfigError, deep_merge, dotted_to_nested, format_validation_error
 from samarl.env.factory import resolve_config
 from samarl.experiments.final_eval import evaluate_run
 from samarl.experiments.runs import CHECKPOINT, EVAL_FINAL, TRAJECTORIES, RunError, read_json, write_json_atomic
@@ -84,20 +84,6 @@ class Grid(StrictModel):
         return self.model_dump(mode="json", by_alias=True)
 
 
-def _validation_message(source: str, exc: ValidationError, model: type[StrictModel]) -> str:
-    lines = [f"invalid {source}:"]
-    for err in exc.errors():
-        loc = ".".join(str(p) for p in err["loc"]) or "<root>"
-        if err["type"] == "extra_forbidden" and len(err["loc"]) == 1:
-            allowed = sorted(field.alias or name for name, field in model.model_fields.items())
-            lines.append(f"  {loc}: unknown key; allowed: {', '.join(allowed)}")
-        elif err["type"] == "extra_forbidden":
-            lines.append(f"  {loc}: unknown key")
-        else:
-            lines.append(f"  {loc} = {err.get('input')!r}: {err['msg']}")
-    return "\n".join(lines)
-
-
 def load_grid(
     path: str | os.PathLike | None = None,
     *,
@@ -132,7 +118,7 @@ def load_grid(
     try:
         return Grid.model_validate(data)
     except ValidationError as exc:
-        raise ConfigError(_validation_message(f"grid{f' file {path}' if path else ''}", exc, Grid)) from None
+        raise ConfigError(format_validation_error(f"grid{f' file {path}' if path else ''}", exc, Grid)) from None
 
 
 def parse_list(text: str) -> list[str]:
@@ -235,7 +221,7 @@ def plan_runs(grid: Grid, sweep_dir: str | os.PathLike, *, device: str = "cpu") 
         try:
             TrainerConfig.model_validate(trainer_set)
         except ValidationError as exc:
-            problems.append(_validation_message(f"trainer settings for {algo}", exc, TrainerConfig))
+            problems.append(format_validation_error(f"trainer settings for {algo}", exc, TrainerConfig))
             continue
         # train() starts an algorithm that learns from its own samples without warm-up; a
         # warm-up given for it would fail at its first step.
