@@ -35,7 +35,8 @@ from samarl.experiments.stats import mean_ci
 # Pieces of the step that `--pieces` can compile in place, as (owner, attribute); each traces as
 # one graph (`fullgraph=True`) at the step's fixed shapes. Not offered: `kf_predict`, whose `out=`
 # writes into non-contiguous views do not trace, and the obstacle and terrain geometry, which also
-# run on data-dependent subsets of the worlds (a new shape, and a recompile, at nearly every step).
+# run on data-dependent subsets (the worlds that moved, the broad phase's candidate pairs): at
+# `dynamic=False` every new subset size is a new graph to compile.
 PIECES = {
     "substeps": [(layer, "autopilot_substep"), (layer, "auv_substep")],
     "observation": [(tracking_env.TrackingEnv, "_observation")],
