@@ -54,13 +54,12 @@ def cmd_scenarios(args: argparse.Namespace) -> int:
 
 
 def _policy(name: str, env):
-    from samarl.env.scripted import ScriptedController
+    from samarl.env.scripted import ScriptedController, uniform_random_policy
 
     if name == "scripted":
         return ScriptedController.for_env(env)
     if name == "random":
-        gen = torch.Generator(device=env.device).manual_seed(12345)
-        return lambda obs: torch.rand(obs.shape[:-1] + (3,), generator=gen, device=obs.device) * 2 - 1
+        return uniform_random_policy(env.device, 12345)  # the same draws at every --seed (docs' tables)
     if name == "idle":
         return lambda obs: torch.zeros(obs.shape[:-1] + (3,), device=obs.device)
     raise ConfigError(f"unknown policy {name!r}; allowed: scripted, random, idle")

@@ -1,4 +1,5 @@
-"""A non-learning reference policy: the yardstick for the learners.
+"""Non-learning reference policies: the scripted controller, the yardstick for the learners, and
+uniform random actions, the floor.
 
 Each AUV reads only its own local observation (the same one a learned actor gets) and commands
 a velocity:
@@ -64,3 +65,10 @@ class ScriptedController:
         speed = cmd.norm(dim=-1, keepdim=True)
         cmd = cmd * (v_max / speed.clamp(min=v_max))
         return (cmd / v_max).clamp(-1.0, 1.0)
+
+
+def uniform_random_policy(device: torch.device | str, seed: int):
+    """Actions drawn uniformly from [-1, 1] for every AUV, obs [B, N, O] -> [B, N, 3], from a
+    generator seeded with `seed` on `device`."""
+    gen = torch.Generator(device=device).manual_seed(seed)
+    return lambda obs: torch.rand(obs.shape[:-1] + (3,), generator=gen, device=obs.device) * 2 - 1

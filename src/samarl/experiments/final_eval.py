@@ -29,7 +29,7 @@ from tqdm import tqdm
 
 from samarl.algos.core.seeding import derive_seed
 from samarl.env.config import ConfigError, ScenarioConfig
-from samarl.env.scripted import ScriptedController
+from samarl.env.scripted import ScriptedController, uniform_random_policy
 from samarl.env.tracking_env import TrackingEnv
 from samarl.experiments.evaluate import Policy, run_episodes
 from samarl.experiments.runs import (
@@ -70,10 +70,7 @@ def baseline_policy(name: str, seed: int) -> PolicyFactory:
     if name == "scripted":
         return ScriptedController.for_env
     if name == "random":
-        def random_policy(env: TrackingEnv) -> Policy:
-            gen = torch.Generator(device=env.device).manual_seed(derive_seed(seed, 5))
-            return lambda obs: torch.rand(obs.shape[:-1] + (3,), generator=gen, device=obs.device) * 2 - 1
-        return random_policy
+        return lambda env: uniform_random_policy(env.device, derive_seed(seed, 5))
     raise ConfigError(f"unknown baseline policy {name!r}; allowed: {', '.join(BASELINE_POLICIES)}")
 
 
