@@ -8,7 +8,6 @@ from __future__ import annotations
 
 import datetime
 import importlib.metadata
-import json
 import math
 import os
 import platform
@@ -19,6 +18,8 @@ from pathlib import Path
 from typing import Any, Callable, Sequence
 
 import torch
+
+from samarl.experiments.runs import write_json_atomic
 
 
 def set_threads(threads: int) -> int:
@@ -139,9 +140,8 @@ def command_line(script: str, argv: Sequence[str] | None) -> str:
 
 
 def write_json(path: str | Path, payload: dict[str, Any]) -> None:
-    """Write `payload` as JSON atomically: a killed run leaves the old file or the new one, whole."""
+    """Write `payload` as strict JSON atomically (the package's `write_json_atomic`: a killed run
+    leaves the old file or the new one, whole), creating its folder."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(path.name + ".tmp")
-    tmp.write_text(json.dumps(payload, indent=2) + "\n")
-    tmp.replace(path)
+    write_json_atomic(path, payload)
