@@ -8,8 +8,6 @@ The arithmetic is done in float64, as the codec does in Python, and cast back to
 
 from __future__ import annotations
 
-import functools
-
 import torch
 
 from samarl.comms.beacons import (
@@ -28,6 +26,7 @@ from samarl.comms.beacons import (
     VELOCITY3,
     Field,
 )
+from samarl.world.tensorops import constant
 
 
 def quantize(x: torch.Tensor, field: Field, name: str | None = None) -> torch.Tensor:
@@ -71,7 +70,8 @@ def quantize_vector(x: torch.Tensor, fields: tuple[Field, ...], name: str) -> to
     first = fields[0]
     if first.step is None or first.wrap or any(f.step is None or f.wrap or f.saturate != first.saturate for f in fields):
         return torch.stack([quantize(x[..., k], f, f"{name}.{f.name}") for k, f in enumerate(fields)], dim=-1)
-    step, offset, top = _vector_constants(fields, x.device)
+    step, offset, top = (constant(tuple(values), torch.float64, x.device) for values in (
+        [f.step for f in fields], [float(f.offset) for f in fields], [float(f.top_code) for f in fields]))
     x64 = x.to(torch.float64)
     code = torch.round(x64 / step) - offset
     bad = ~torch.isfinite(x64)
@@ -83,12 +83,6 @@ def quantize_vector(x: torch.Tensor, fields: tuple[Field, ...], name: str) -> to
     code = torch.minimum(code.clamp_min(0), top)
     return ((code + offset) * step).to(x.dtype)
 
-
-@functools.lru_cache(maxsize=64)
-def _vector_constants(fields: tuple[Field, ...], device: torch.device) -> tuple[torch.Tensor, ...]:
-    """Steps, offsets and top codes of `fields` as float64 tensors [len(fields)] on `device`."""
-    return tuple(torch.tensor(values, dtype=torch.float64, device=device) for values in (
-        [f.step for f in fields], [float(f.offset) for f in fields], [float(f.top_code) for f in fields]))
 
 
 def quantize_auv_state(pos: torch.Tensor, vel: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:

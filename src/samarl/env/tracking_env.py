@@ -52,7 +52,7 @@ from samarl.world.currents import OceanCurrent
 from samarl.world.obstacles import Obstacles
 from samarl.world.targets import TargetState, step_targets
 from samarl.world.tensorops import (
-    as_float, batch_last, channels_first, ge, lt, reshape_batch, reverse_dims, smallest_k,
+    as_float, batch_last, channels_first, constant, ge, lt, reshape_batch, reverse_dims, smallest_k,
 )
 from samarl.world.terrain import Terrain
 
@@ -785,7 +785,7 @@ class TrackingEnv:
         cfg = self.cfg
         half = self.arena_size / 2.0
         depth = cfg.world.arena.depth_max_m
-        scale = torch.tensor([half, half, depth], device=self.device)
+        scale = constant((half, half, depth), None, self.device)
         auv = self.auv
         onehot = torch.nn.functional.one_hot(self.assignment, self.n_targets).float()
         per_auv = torch.cat([

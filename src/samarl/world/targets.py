@@ -22,7 +22,7 @@ from samarl.tensorstate import TensorState
 from samarl.world.config import TargetConfig
 from samarl.world.obstacles import Obstacles
 from samarl.world.sampling import randint, uniform, uniform_angle
-from samarl.world.tensorops import as_float, batch_last, channels_first, ge, gt, le, lt, select, wrap_angle
+from samarl.world.tensorops import as_float, batch_last, channels_first, constant, ge, gt, le, lt, select, wrap_angle
 from samarl.world.terrain import Terrain
 
 MOTION_MODELS = ("random_turn", "evasive", "waypoint")
@@ -195,7 +195,7 @@ def step_targets(
     desired_x, desired_y = goal_heading.cos(), goal_heading.sin()
     half = arena_size / 2.0
     # Four walls with inward normals +e_x, +e_y, -e_x, -e_y, and their ramps [4, B, M].
-    wall_n = torch.tensor([[1.0, 0.0], [0.0, 1.0], [-1.0, 0.0], [0.0, -1.0]], dtype=dtype, device=dev)[..., None, None]
+    wall_n = constant(((1.0, 0.0), (0.0, 1.0), (-1.0, 0.0), (0.0, -1.0)), dtype, dev)[..., None, None]
     wall_w = _ramp(half + torch.stack((pos[0], pos[1], -pos[0], -pos[1])), cfg.wall_margin_m)
     push_x, push_y = _avoid(desired_x, desired_y, wall_n[:, 0], wall_n[:, 1], wall_w, dim=0)
     desired_x, desired_y = desired_x + push_x, desired_y + push_y

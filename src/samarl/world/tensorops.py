@@ -17,11 +17,20 @@ is fast and the helpers cost nothing extra.
 
 from __future__ import annotations
 
+import functools
 import math
 
 import torch
 
 TWO_PI = 2.0 * math.pi
+
+
+@functools.lru_cache(maxsize=256)
+def constant(values: tuple, dtype: torch.dtype | None, device: torch.device | str) -> torch.Tensor:
+    """The tensor of the fixed (nested) tuple `values`, built once per (values, dtype, device) and
+    then shared: read it, never write into it. A tensor made from Python numbers inside a step is
+    a host-to-device copy at every call on a GPU."""
+    return torch.tensor(values, dtype=dtype, device=device)
 
 
 def _out(a: torch.Tensor, b: torch.Tensor | float) -> torch.Tensor:

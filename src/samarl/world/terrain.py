@@ -3,14 +3,13 @@
 from __future__ import annotations
 
 import dataclasses
-import functools
 
 import torch
 
 from samarl.tensorstate import TensorState
 from samarl.world.config import ArenaConfig
 from samarl.world.sampling import randn
-from samarl.world.tensorops import channels_first
+from samarl.world.tensorops import channels_first, constant
 
 
 @dataclasses.dataclass
@@ -66,7 +65,7 @@ class Terrain(TensorState):
         fx, fy = gx - ix, gy - iy
         corner = (ix * g + iy).long().reshape(b, 1, -1)  # [B, 1, P] index of (ix, iy) in the flat grid
         # The four corners (ix, iy), (ix + 1, iy), (ix, iy + 1), (ix + 1, iy + 1) in one gather.
-        index = (corner + _corner_steps(g, corner.device)).view(b, -1)  # [B, 4P]
+        index = (corner + constant((0, g, 1, g + 1), None, corner.device).view(1, 4, 1)).view(b, -1)  # [B, 4P]
         if worlds is None:
             h = torch.gather(self.heights.reshape(b, g * g), 1, index)
         else:
@@ -81,9 +80,3 @@ class Terrain(TensorState):
         """z of the seafloor (= -depth) at `xy: [B, P, 2]` -> [B, P] (`worlds`: as in `depth_at`)."""
         return -self.depth_at(xy, worlds)
 
-
-@functools.lru_cache(maxsize=16)
-def _corner_steps(g: int, device: torch.device) -> torch.Tensor:
-    """Flat-grid offsets [1, 4, 1] of a cell's four corners from its lower one, built once per grid
-    size and device (a tensor made from a list per call would be a host-to-device copy on a GPU)."""
-    return torch.tensor([0, g, 1, g + 1], device=device).view(1, 4, 1)
