@@ -20,7 +20,6 @@ import json
 import statistics
 import subprocess
 import sys
-import tempfile
 import time
 from pathlib import Path
 from typing import Sequence
@@ -33,9 +32,9 @@ from benchmarks.common import command_line, format_table, load_average, machine_
 _START_MARGIN_S = 3.0  # after the slower of a pair has built and warmed up its environment
 
 
-def _child(preset: str, num_envs: int, network: str, seconds: float, seed: int, start_file: str) -> None:
+def _child(preset: str, num_envs: int, network: str, seconds: float, seed: int) -> None:
     """One process: build `env_throughput`'s samarl stepper (its environment and its actions), warm
-    up, report ready, wait for the start instant, step, print ms/step."""
+    up, report ready, read the start instant from stdin, wait for it, step, print ms/step."""
     import torch
 
     from benchmarks.env_throughput import samarl_stepper
@@ -45,10 +44,9 @@ def _child(preset: str, num_envs: int, network: str, seconds: float, seed: int, 
     for _ in range(20):
         stepper.step()
     print("ready", flush=True)
-    path = Path(start_file)
-    while not path.exists():
-        time.sleep(0.001)
-    start = float(path.read_text())
+    # The parent sends one whole line; a pipe hands it over complete, which a file polled for
+    # existence does not (a reader can find it created and still empty).
+    start = float(sys.stdin.readline())
     while time.time() < start:
         time.sleep(0.0005)
     begin, steps = time.perf_counter(), 0
@@ -60,17 +58,10 @@ def _child(preset: str, num_envs: int, network: str, seconds: float, seed: int, 
 
 def run_together(count: int, preset: str, num_envs: int, network: str, seconds: float, seed: int = 0) -> list[float]:
     """ms per step of each of `count` processes stepping at the same time."""
-    with tempfile.TemporaryDirectory() as workdir:
-        return _run_together(count, preset, num_envs, network, seconds, seed, Path(workdir) / "start")
-
-
-def _run_together(count: int, preset: str, num_envs: int, network: str, seconds: float, seed: int,
-                  start_file: Path) -> list[float]:
     procs = [
         subprocess.Popen(
-            [sys.executable, __file__, "--child", preset, str(num_envs), network, str(seconds), str(seed + k),
-             str(start_file)],
-            stdout=subprocess.PIPE, text=True,
+            [sys.executable, __file__, "--child", preset, str(num_envs), network, str(seconds), str(seed + k)],
+            stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True,
         )
         for k in range(count)
     ]
@@ -78,7 +69,10 @@ def _run_together(count: int, preset: str, num_envs: int, network: str, seconds:
         for p in procs:
             if p.stdout.readline().strip() != "ready":
                 raise RuntimeError(f"a stepping process failed before it was ready (exit code {p.wait()})")
-        start_file.write_text(repr(time.time() + _START_MARGIN_S))
+        start = repr(time.time() + _START_MARGIN_S) + "\n"
+        for p in procs:
+            p.stdin.write(start)
+            p.stdin.flush()
         results = []
         for p in procs:
             out, _ = p.communicate()
@@ -144,6 +138,6 @@ def main(argv: Sequence[str] | None = None) -> list[dict]:
 
 if __name__ == "__main__":
     if len(sys.argv) > 1 and sys.argv[1] == "--child":
-        _child(sys.argv[2], int(sys.argv[3]), sys.argv[4], float(sys.argv[5]), int(sys.argv[6]), sys.argv[7])
+        _child(sys.argv[2], int(sys.argv[3]), sys.argv[4], float(sys.argv[5]), int(sys.argv[6]))
     else:
         main()
