@@ -26,9 +26,10 @@ The W - 1 workers are started with the `spawn` method (a fresh interpreter each,
 stopped by `close()`, by leaving a `with` block, or when the object is garbage-collected. As with
 any `spawn` process, a script that builds one must do so under `if __name__ == "__main__":`.
 
-It can pay at large B only, and only where the cores scale (docs/performance.md, "Worker
-processes": on the 2-core machine there, 0.97–1.56× one process's rate at 12v4, B = 1024, on one
-day, a loss on the next, and a loss at B <= 256).
+It can pay at large B only, and only where the cores scale and are free (docs/performance.md,
+"Results" and "Worker processes": on the 2-core machine there, 0.97–1.56× and 1.14–1.40× one
+process's rate at 12v4, B = 1024, in runs with the second core free, a loss in runs where it may not
+have been; a loss at 4v2 at every B and at 12v4 with B <= 256, a gain at 48v16 from B = 256).
 
 Actions travel through a shared-memory buffer, results through one shared-memory buffer per
 worker (`_Arena`); the pipes carry only commands and the layout of each result.
