@@ -28,8 +28,8 @@ any `spawn` process, a script that builds one must do so under `if __name__ == "
 
 It can pay at large B only, and only where the cores scale and are free (docs/performance.md,
 "Results" and "Worker processes": on the 2-core machine there, 0.97–1.56× and 1.14–1.40× one
-process's rate at 12v4, B = 1024, in runs with the second core free, a loss in runs where it may not
-have been; a loss at 4v2 at every B and at 12v4 with B <= 256, a gain at 48v16 from B = 256).
+process's rate at 12v4, B = 1024, in runs with the second core free, a loss with a busy loop on
+that core; a loss at 4v2 at every B and at 12v4 with B <= 256, a gain at 48v16 from B = 256).
 
 Actions travel through a shared-memory buffer, results through one shared-memory buffer per
 worker (`_Arena`); the pipes carry only commands and the layout of each result.
