@@ -130,10 +130,16 @@ def test_python_cost_of_a_step_does_not_grow_with_the_number_of_agents():
 
 @pytest.mark.skipif(not torch.cuda.is_available(), reason="needs CUDA")
 def test_runs_on_cuda():
-    env = samarl.make_env("12v4-interfered", num_envs=8, device="cuda", seed=0)
+    # Past two re-plans of the task allocation (period 20 s) and an automatic reset: the first
+    # re-plan after the launch is where a CPU tensor once met the batch (test_device_placement.py).
+    env = samarl.make_env("12v4-interfered", num_envs=8, device="cuda", seed=0, autoreset=True, episode={"max_steps": 45})
     r = env.reset()
-    r = env.step(torch.zeros(8, 12, 3, device="cuda"))
-    assert r.obs.device.type == "cuda"
+    ended = 0
+    for _ in range(50):
+        r = env.step(torch.rand(8, 12, 3, device="cuda") * 2 - 1)
+        ended += "episode" in r.info
+    assert r.obs.device.type == "cuda" and r.state.device.type == "cuda" and r.reward.device.type == "cuda"
+    assert ended == 1
 
 
 def test_state_dict_resumes_episodes_exactly():

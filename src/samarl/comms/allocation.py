@@ -93,8 +93,8 @@ _ENUMERATION_LIMIT = 5040
 targets have 90, 6 and 6 have 720); larger ones fall back to the Hungarian method per world."""
 
 
-def balanced_assignments(n_agents: int, n_targets: int) -> torch.Tensor | None:
-    """Every balanced assignment of n AUVs to m targets, long [A, n], or None when there are too many.
+def balanced_assignments(n_agents: int, n_targets: int, device: torch.device | str = "cpu") -> torch.Tensor | None:
+    """Every balanced assignment of n AUVs to m targets, long [A, n] on `device`, or None when there are too many.
 
     Enumerated once per (n, m) by placing the multiset of seats (target j repeated seat_counts[j]
     times) in every distinct order.
@@ -122,7 +122,7 @@ def balanced_assignments(n_agents: int, n_targets: int) -> torch.Tensor | None:
                 left[j] += 1
 
     place([], seats.copy())
-    return torch.tensor(out, dtype=torch.long)
+    return torch.tensor(out, dtype=torch.long, device=device)
 
 
 def allocate_batched(

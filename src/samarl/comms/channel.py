@@ -21,7 +21,7 @@ import torch
 
 from samarl.comms.config import ChannelConfig
 from samarl.tensorstate import TensorState
-from samarl.world.acoustics import band_noise_level_db, mackenzie_sound_speed_m_s, thorp_absorption_db_per_km
+from samarl.world.acoustics import band_noise_level_db, mackenzie_sound_speed_m_s, thorp_db_per_km
 from samarl.world.tensorops import le
 
 REFERENCE_RANGE_M = 1.0  # SL is referred to 1 m; closer than that TL is taken as 0 dB
@@ -45,11 +45,6 @@ def _mackenzie(temperature_c: float, salinity_ppt: float, depth_m: float) -> flo
     return float(mackenzie_sound_speed_m_s(temperature_c, salinity_ppt, depth_m))
 
 
-@functools.lru_cache(maxsize=64)
-def _thorp(carrier_khz: float) -> float:
-    return float(thorp_absorption_db_per_km(carrier_khz))
-
-
 def propagation_delay_s(distance_m: torch.Tensor, cfg: ChannelConfig) -> torch.Tensor:
     """Straight-ray delay d / c [s], same shape as distance_m."""
     return distance_m / sound_speed_m_s(cfg)
@@ -58,7 +53,7 @@ def propagation_delay_s(distance_m: torch.Tensor, cfg: ChannelConfig) -> torch.T
 def transmission_loss_db(distance_m: torch.Tensor, cfg: ChannelConfig) -> torch.Tensor:
     """TL = k 10 log10(d) + (d / 1000) a(f) [dB], Thorp's a(f) in dB/km (Urick 1983; Stojanovic 2007)."""
     d = distance_m.clamp_min(REFERENCE_RANGE_M)
-    alpha = _thorp(cfg.carrier_khz)
+    alpha = thorp_db_per_km(cfg.carrier_khz)
     return cfg.spreading_factor * 10.0 * torch.log10(d) + d / 1000.0 * alpha
 
 

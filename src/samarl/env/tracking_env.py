@@ -286,7 +286,7 @@ class TrackingEnv:
         """All balanced assignments of a cluster of n AUVs to m targets (cached), or None if too many."""
         cache = self.__dict__.setdefault("_candidates", {})
         if (n, m) not in cache:
-            cache[(n, m)] = balanced_assignments(n, m)
+            cache[(n, m)] = balanced_assignments(n, m, self.device)
         return cache[(n, m)]
 
     def _allocate(self, env_ids: torch.Tensor, force: bool = False) -> None:
@@ -326,7 +326,8 @@ class TrackingEnv:
                     held = current_np[np.ix_(rows, members)]
                     local_held = np.searchsorted(tgts, held)
                     foreign = (local_held >= len(tgts)) | (tgts[np.minimum(local_held, len(tgts) - 1)] != held)
-                    current = torch.as_tensor(np.where(foreign, -1, local_held))  # -1: must re-plan that world
+                    # -1: must re-plan that world. On the device of the costs: allocate_batched gathers them by it.
+                    current = torch.as_tensor(np.where(foreign, -1, local_held), device=self.device)
                 local, _ = allocate_batched(sub_cost, current, hysteresis, candidates)
                 new[np.ix_(rows, members)] = tgts[local.cpu().numpy()]
                 todo = np.flatnonzero(~full)

@@ -21,7 +21,7 @@ import torch
 
 from samarl.perception.config import ActiveSonarConfig, PassiveSonarConfig
 from samarl.tensorstate import TensorState
-from samarl.world.acoustics import thorp_absorption_db_per_km
+from samarl.world.acoustics import thorp_db_per_km
 from samarl.world.tensorops import as_float, channels_last, channels_first, le, lt, select, wrap_angle
 
 # Added to every converted covariance [m^2]: the first-order covariance loses rank when the
@@ -36,7 +36,7 @@ def transmission_loss_db(range_m: torch.Tensor, frequency_khz: float) -> torch.T
     Urick (1983); TL is referred to 1 m, so ranges below 1 m are taken as 1 m.
     """
     r = range_m.clamp_min(1.0)
-    alpha_db_per_m = float(thorp_absorption_db_per_km(frequency_khz)) / 1000.0
+    alpha_db_per_m = thorp_db_per_km(frequency_khz) / 1000.0
     return torch.log10(r).mul_(20.0).add_(r, alpha=alpha_db_per_m)
 
 

@@ -6,6 +6,7 @@ in dB re 1 uPa^2/Hz, band levels in dB re 1 uPa.
 
 from __future__ import annotations
 
+import functools
 import math
 
 import torch
@@ -15,6 +16,13 @@ def thorp_absorption_db_per_km(frequency_khz: torch.Tensor | float) -> torch.Ten
     """Thorp (1967) absorption a(f) [dB/km], f in kHz, as in Stojanovic (2007), eq. 3."""
     f2 = torch.as_tensor(frequency_khz, dtype=torch.float32) ** 2
     return 0.11 * f2 / (1.0 + f2) + 44.0 * f2 / (4100.0 + f2) + 2.75e-4 * f2 + 0.003
+
+
+@functools.lru_cache(maxsize=64)
+def thorp_db_per_km(frequency_khz: float) -> float:
+    """`thorp_absorption_db_per_km` at one frequency of the configuration, as a float, computed once:
+    the sonar and the channel need it at every step."""
+    return float(thorp_absorption_db_per_km(frequency_khz))
 
 
 def mackenzie_sound_speed_m_s(
@@ -88,7 +96,7 @@ def band_noise_level_db(
     """
     if not 0.0 < f_low_khz < f_high_khz:
         raise ValueError(f"band [{f_low_khz}, {f_high_khz}] kHz must satisfy 0 < f_low < f_high")
-    f_khz = torch.linspace(f_low_khz, f_high_khz, n_points, dtype=torch.float64)
+    f_khz = torch.linspace(f_low_khz, f_high_khz, n_points, dtype=torch.float64, device="cpu")  # a number of the configuration
     psd_per_hz = 10.0 ** (ambient_noise_psd_db(f_khz, shipping, wind_m_s) / 10.0)
     power = torch.trapezoid(psd_per_hz, f_khz * 1000.0)
     return float(10.0 * torch.log10(power))
