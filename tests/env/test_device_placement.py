@@ -12,6 +12,7 @@ tensors of any device.
 from __future__ import annotations
 
 import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -39,15 +40,25 @@ class DevicelessTensors(TorchFunctionMode):
         kwargs = kwargs or {}
         out = func(*args, **kwargs)
         if func in FACTORIES and kwargs.get("device") is None and isinstance(out, torch.Tensor) and out.dim() > 0:
-            if func is torch.as_tensor and isinstance(args[0], torch.Tensor):
+            data = args[0] if args else kwargs.get("data")
+            if func is torch.as_tensor and isinstance(data, torch.Tensor):
                 return out  # keeps its input's device
-            frame = sys._getframe(1)
-            while frame is not None and "/samarl/" not in frame.f_code.co_filename.replace("\\", "/"):
-                frame = frame.f_back
-            where = "outside samarl" if frame is None else (
-                f"{frame.f_code.co_filename.replace(chr(92), '/').split('/samarl/')[-1]}:{frame.f_lineno}")
-            self.found.add((func.__name__, where))
+            self.found.add((func.__name__, _caller_in_package()))
         return out
+
+
+PACKAGE = Path(samarl.__file__).parent
+
+
+def _caller_in_package() -> str:
+    """file:line, relative to the package, of the innermost samarl frame calling in."""
+    frame = sys._getframe(2)
+    while frame is not None:
+        path = Path(frame.f_code.co_filename)
+        if path.is_relative_to(PACKAGE):
+            return f"{path.relative_to(PACKAGE).as_posix()}:{frame.f_lineno}"
+        frame = frame.f_back
+    return "outside samarl"
 
 
 CASES = {

@@ -96,7 +96,7 @@ def band_noise_level_db(
     """
     if not 0.0 < f_low_khz < f_high_khz:
         raise ValueError(f"band [{f_low_khz}, {f_high_khz}] kHz must satisfy 0 < f_low < f_high")
-    f_khz = torch.linspace(f_low_khz, f_high_khz, n_points, dtype=torch.float64, device="cpu")  # a number of the configuration
+    f_khz = torch.linspace(f_low_khz, f_high_khz, n_points, dtype=torch.float64, device="cpu")  # it returns a float
     psd_per_hz = 10.0 ** (ambient_noise_psd_db(f_khz, shipping, wind_m_s) / 10.0)
     power = torch.trapezoid(psd_per_hz, f_khz * 1000.0)
     return float(10.0 * torch.log10(power))
