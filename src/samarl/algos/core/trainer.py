@@ -258,7 +258,8 @@ class Trainer:
         before = self.current
         if self.env_steps < cfg.warmup_steps:
             shape = (env.num_envs, env.spec.n_agents, env.spec.act_dim)
-            actions = torch.rand(shape, generator=self.generator) * 2.0 - 1.0
+            # Drawn on the CPU from the trainer's generator, the same stream on any device, then moved.
+            actions = torch.rand(shape, generator=self.generator, device="cpu") * 2.0 - 1.0
         else:
             actions = algo.act(before.obs, before.state, deterministic=False)
         after = env.step(actions.to(env.device))
