@@ -84,7 +84,6 @@ def quantize_vector(x: torch.Tensor, fields: tuple[Field, ...], name: str) -> to
     return ((code + offset) * step).to(x.dtype)
 
 
-
 def quantize_auv_state(pos: torch.Tensor, vel: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
     """`AUV_state` of a Loc_Reply (and the head's own state in a Loc_Request). pos, vel: [..., 3]
     -> (pos_q, vel_q) [..., 3]."""

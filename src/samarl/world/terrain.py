@@ -79,4 +79,3 @@ class Terrain(TensorState):
     def floor_z(self, xy: torch.Tensor, worlds: torch.Tensor | None = None) -> torch.Tensor:
         """z of the seafloor (= -depth) at `xy: [B, P, 2]` -> [B, P] (`worlds`: as in `depth_at`)."""
         return -self.depth_at(xy, worlds)
-
