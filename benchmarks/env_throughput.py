@@ -181,10 +181,11 @@ def vmas_stepper(n_agents: int, num_envs: int, episode_steps: int, seed: int = 0
 
 
 def mpe_stepper(n_agents: int, num_envs: int, episode_steps: int, seed: int = 0) -> Stepper:
-    """`num_envs` PettingZoo/MPE2 `simple_spread_v3` environments stepped one after the other."""
-    from mpe2 import simple_spread_v3
+    """`num_envs` PettingZoo/MPE2 `simple_spread_v3` environments stepped one after the other
+    (`simple_spread_v4` with mpe2 >= 1.2: the same task, see `samarl.env.mpe`)."""
+    from samarl.env.mpe import simple_spread_module
 
-    envs = [simple_spread_v3.parallel_env(N=n_agents, max_cycles=episode_steps, continuous_actions=True)
+    envs = [simple_spread_module().parallel_env(N=n_agents, max_cycles=episode_steps, continuous_actions=True)
             for _ in range(num_envs)]
     for k, env in enumerate(envs):
         env.reset(seed=seed + k)

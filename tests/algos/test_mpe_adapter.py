@@ -1,17 +1,24 @@
-"""The MPE2 simple_spread_v3 adapter agrees with PettingZoo stepped directly."""
+"""The MPE2 simple_spread_v3 adapter agrees with PettingZoo stepped directly, and the installed
+mpe2 steps the task of mpe2 1.1.1."""
+
+import json
+from pathlib import Path
 
 import numpy as np
 import pytest
 import torch
 
 pytest.importorskip("mpe2")
-from mpe2 import simple_spread_v3  # noqa: E402
 
-from samarl.env.mpe import make_mpe_env, to_mpe_action  # noqa: E402
+from samarl.env.mpe import make_mpe_env, simple_spread_module, to_mpe_action  # noqa: E402
+
+from mpe_reference import episode  # noqa: E402  (beside this file: pytest puts its folder on sys.path)
+
+REFERENCE = Path(__file__).parent / "data" / "simple_spread_v3_mpe2_1.1.1.json"
 
 
 def _reference(seed_of_copy):
-    ref = simple_spread_v3.parallel_env(N=3, max_cycles=25, continuous_actions=True, local_ratio=0.5)
+    ref = simple_spread_module().parallel_env(N=3, max_cycles=25, continuous_actions=True, local_ratio=0.5)
     obs, _ = ref.reset(seed=seed_of_copy)
     return ref, obs
 
@@ -29,6 +36,27 @@ def test_spec_matches_simple_spread():
 def test_unknown_scenario_is_rejected():
     with pytest.raises(ValueError, match="simple_spread_v3"):
         make_mpe_env("simple_tag_v3")
+
+
+def test_the_installed_mpe2_replays_the_episode_of_mpe2_1_1_1():
+    """mpe2 1.2 renamed simple_spread_v3 to simple_spread_v4; whichever is installed must step the
+    recorded simple_spread_v3 episode of mpe2 1.1.1 (observations, rewards, ends, final state)."""
+    recorded = json.loads(REFERENCE.read_text())
+    assert recorded["mpe2"] == "1.1.1" and recorded["module"] == "mpe2.simple_spread_v3"
+    replayed = episode(simple_spread_module())
+    assert len(replayed["steps"]) == len(recorded["steps"]) == 26  # reset and 25 cycles
+    for got, want in zip(replayed["steps"], recorded["steps"]):
+        assert got.keys() == want.keys()
+        for key in got:
+            np.testing.assert_allclose(np.asarray(got[key], dtype=float), np.asarray(want[key], dtype=float),
+                                       rtol=0, atol=1e-6, err_msg=key)
+    np.testing.assert_allclose(replayed["state"], recorded["state"], rtol=0, atol=1e-6)
+
+
+def test_both_names_make_the_same_task():
+    a = make_mpe_env("simple_spread_v3", num_envs=2, seed=3).reset().obs
+    b = make_mpe_env("simple_spread_v4", num_envs=2, seed=3).reset().obs
+    assert torch.equal(a, b)
 
 
 def test_action_map_reproduces_the_requested_force():

@@ -23,6 +23,12 @@ Conventions (docs/algorithms-core.md):
   automatically (`final_obs` / `final_state` hold their last observation and state).
 - **Seeds**: copy k is first reset with a seed drawn from numpy's SeedSequence([seed, k]), then
   continues its own generator across episodes; `reset(seed)` reseeds every copy that way.
+- **mpe2 versions**: mpe2 1.2 renamed the task `simple_spread_v4` and dropped the `_v3` module.
+  Its new options (curriculum, success termination, partial observability) are off by default,
+  and with them off it steps the same episodes as `simple_spread_v3` of mpe2 1.1. The check is
+  `tests/algos/test_mpe_adapter.py`: it replays an mpe2 1.1.1 episode on the installed module. So
+  the task keeps its name, `simple_spread_v3`, with either version (`simple_spread_module`), and
+  the name `simple_spread_v4` is accepted as the same task.
 """
 
 from __future__ import annotations
@@ -35,7 +41,17 @@ import torch
 from samarl.env.seeding import independent_seeds
 from samarl.env.spec import EnvSpec, StepResult, usable_device
 
-SCENARIOS = ("simple_spread_v3",)
+SCENARIOS = ("simple_spread_v3", "simple_spread_v4")  # one task (module docstring, "mpe2 versions")
+
+
+def simple_spread_module() -> Any:
+    """mpe2's simple_spread module: `simple_spread_v3` where the installed mpe2 has it (1.1), else
+    `simple_spread_v4` (1.2 and later), whose default options step the same episodes."""
+    try:
+        from mpe2 import simple_spread_v3 as module
+    except ImportError:
+        from mpe2 import simple_spread_v4 as module
+    return module
 
 
 def to_mpe_action(actions: np.ndarray) -> np.ndarray:
@@ -60,12 +76,12 @@ class MPEBatchedEnv:
     ) -> None:
         if name not in SCENARIOS:
             raise ValueError(f"unknown MPE scenario {name!r}; supported: {', '.join(SCENARIOS)}")
-        from mpe2 import simple_spread_v3
+        simple_spread = simple_spread_module()
 
         self.num_envs, self.device, self.seed = num_envs, usable_device(device), seed
         self.local_ratio, self.max_cycles = local_ratio, max_cycles
         self.envs = [
-            simple_spread_v3.parallel_env(N=n_agents, max_cycles=max_cycles, continuous_actions=True, local_ratio=local_ratio)
+            simple_spread.parallel_env(N=n_agents, max_cycles=max_cycles, continuous_actions=True, local_ratio=local_ratio)
             for _ in range(num_envs)
         ]
         first = self.envs[0]
