@@ -27,9 +27,12 @@ stopped by `close()`, by leaving a `with` block, or when the object is garbage-c
 any `spawn` process, a script that builds one must do so under `if __name__ == "__main__":`.
 
 It can pay at large B only, and only where the cores scale and are free (docs/performance.md,
-"Results" and "Worker processes": on the 2-core machine there, 0.97–1.56× and 1.14–1.40× one
-process's rate at 12v4, B = 1024, in runs with the second core free, a loss with a busy loop on
-that core; a loss at 4v2 at every B and at 12v4 with B <= 256, a gain at 48v16 from B = 256).
+"Results" and "Worker processes": on the Intel Xeon 2-core machine there, 0.97–1.56× and
+1.14–1.40× one process's rate at 12v4, B = 1024, in runs with the second core free, a loss with a
+busy loop on that core; a loss at 4v2 at every B and at 12v4 with B <= 256, a gain at 48v16 from
+B = 256. On the AMD EPYC 2-core machine of 20 December: 1.07–1.46× over the ideal network and
+1.42× over the acoustic one at 12v4, B = 1024; a loss at B = 16 in every preset but 48v16 over
+the acoustic network, mixed at 4v2, a gain at 48v16 from B = 256).
 
 Actions travel through a shared-memory buffer, results through one shared-memory buffer per
 worker (`_Arena`); the pipes carry only commands and the layout of each result.
