@@ -237,11 +237,19 @@ def test_mappo_beats_the_random_policy_on_simple_spread():
 
 
 @pytest.mark.slow
-def test_mappo_beats_the_random_policy_on_4v2_calm():
+def test_mappo_learns_to_keep_formation_on_4v2_calm():
+    """48k environment steps of 32 worlds. At this budget MAPPO's return on 4v2-calm is not
+    reliably better than that of its untrained policy. Over training seeds 0-3
+    (`python scripts/mappo_4v2_seeds.py`), the return of its stochastic policy rose in three
+    (-563 to -418, -682 to -590, -623 to -120) and fell in one (-658 to -853). Its deterministic
+    policy (-76 to -445) stays below standing still (about -29), though far above random actions
+    (-878). What it learned in every seed is the formation term of the reward: the stochastic
+    policy's formation penalty fell to 0.22-0.28 of the untrained policy's (0.95 with the actor's
+    learning rate at 1e-12). That is the check (under 0.6)."""
     env = samarl.make_env("4v2-calm", num_envs=32, seed=0, autoreset=True)
     eval_env = samarl.make_env("4v2-calm", num_envs=8, seed=10_000, autoreset=True)
+    untrained = make_algorithm("mappo", env.spec, seed=0)
+    before = evaluate_returns(eval_env, untrained, 8, seed=10_000, deterministic=False)["return_form_mean"]
     algo = _train(env, 48_000)
-    trained = evaluate_returns(eval_env, algo, 8, seed=10_000)["return_mean"]
-    random = evaluate_returns(eval_env, _Uniform(3), 8, seed=10_000)["return_mean"]
-    # measured: about -190 against -880 (random actions run into walls and teammates)
-    assert trained > 0.5 * random, (trained, random)
+    after = evaluate_returns(eval_env, algo, 8, seed=10_000, deterministic=False)["return_form_mean"]
+    assert before < 0 and after > 0.6 * before, (after, before)

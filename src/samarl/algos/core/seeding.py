@@ -32,10 +32,22 @@ def make_generator(seed: int, device: torch.device | str = "cpu") -> torch.Gener
 
 @contextlib.contextmanager
 def seeded_init(seed: int) -> Iterator[None]:
-    """Run a block (network construction) with the global torch generator seeded, then restore it."""
+    """Run a block (network construction) with the global torch generator seeded and one intra-op
+    thread, then restore both.
+
+    One thread because the QR factorisation behind orthogonal initialisation rounds differently
+    with different thread counts (last bits of the weights, which a training run then amplifies).
+    Without it the weights of a seed would depend on the machine's cores and on whether a
+    `Trainer`, which sets the thread count, ran earlier in the process.
+    """
+    threads = torch.get_num_threads()
     with torch.random.fork_rng(devices=[]):
         torch.manual_seed(seed)
-        yield
+        torch.set_num_threads(1)
+        try:
+            yield
+        finally:
+            torch.set_num_threads(threads)
 
 
 def global_rng_state() -> dict[str, Any]:

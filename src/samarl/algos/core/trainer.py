@@ -122,15 +122,18 @@ class EpisodeTracker:
 
 
 @torch.no_grad()
-def evaluate_returns(env: BatchedMultiAgentEnv, algo: Algorithm, episodes: int, seed: int) -> dict[str, float]:
-    """Run the deterministic policy for `episodes` episodes on `env` reset with `seed` (the same
-    episodes at every evaluation, disjoint from training when the seed is); mean and std of the
-    episode return and of its parts."""
+def evaluate_returns(
+    env: BatchedMultiAgentEnv, algo: Algorithm, episodes: int, seed: int, *, deterministic: bool = True
+) -> dict[str, float]:
+    """Run the policy for `episodes` episodes on `env` reset with `seed` (the same episodes at
+    every evaluation, disjoint from training when the seed is); mean and std of the episode return
+    and of its parts. `deterministic=False`: the stochastic actions the policy collects with (drawn
+    from the algorithm's own generator)."""
     result = env.reset(seed=seed)
     tracker = EpisodeTracker(env.num_envs, env.spec.n_agents, torch.device("cpu"))
     records: list[dict[str, float]] = []
     while len(records) < episodes:
-        actions = algo.act(result.obs, result.state, deterministic=True)
+        actions = algo.act(result.obs, result.state, deterministic=deterministic)
         result = env.step(actions.to(env.device))
         records.extend(tracker.step(result))
     records = records[:episodes]
