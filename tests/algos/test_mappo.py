@@ -240,7 +240,7 @@ def test_mappo_beats_the_random_policy_on_simple_spread():
 def test_mappo_learns_to_keep_formation_on_4v2_calm():
     """48k environment steps of 32 worlds. At this budget MAPPO's return on 4v2-calm is not
     reliably better than that of its untrained policy. Over training seeds 0-3
-    (`python scripts/mappo_4v2_seeds.py`), the return of its stochastic policy rose in three
+    (`python scripts/learning_check_seeds.py --algo mappo`), the return of its stochastic policy rose in three
     (-563 to -418, -682 to -590, -623 to -120) and fell in one (-658 to -853). Its deterministic
     policy (-76 to -445) stays below standing still (about -29), though far above random actions
     (-878). What it learned in every seed is the formation term of the reward: the stochastic

@@ -356,7 +356,9 @@ def test_samarl_beats_the_random_policy_on_simple_spread(tmp_path):
 @pytest.mark.slow
 def test_samarl_beats_the_random_policy_on_4v2_calm(tmp_path):
     """About 2-4 min on one core: 12k environment steps of 16 worlds, one update per batched step;
-    evaluated on 10 worlds from seeds disjoint from training with the deterministic policy."""
+    evaluated on 10 worlds from seeds disjoint from training with the deterministic policy.
+    Standing still passes this bar too: at this budget what SA-MARL learns is not to crash, which
+    shows only where its untrained policy crashed (docs/sa-marl.md, "Short runs")."""
     import samarl
     from samarl.algos.core.trainer import Trainer, TrainerConfig
     from samarl.experiments.evaluate import run_episodes
