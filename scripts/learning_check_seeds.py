@@ -1,6 +1,7 @@
 """What MAPPO or SA-MARL learns on 4v2-calm at the budget of its slow check, seed by seed.
 
-For each training seed: the untrained policy (built first, as the checks do), then the check's
+First the returns and collisions of standing still and of random actions on the check's
+evaluation worlds. Then, for each training seed: the untrained policy (built first, as the checks do), then the check's
 training budget; both evaluated on the check's evaluation worlds (one episode each), with their
 stochastic and their deterministic actions. Prints the return and the formation term of each,
 and the trained/untrained ratio of the stochastic policy's formation penalty, which
@@ -23,6 +24,7 @@ import torch
 import samarl
 from samarl.algos.core.trainer import Trainer, TrainerConfig, evaluate_returns
 from samarl.algos.registry import make_algorithm
+from samarl.experiments.evaluate import run_episodes
 
 # The settings of each slow check: tests/algos/test_mappo.py and tests/algos/test_samarl.py.
 CHECKS = {
@@ -52,6 +54,13 @@ def main() -> None:
     episodes, eval_seed = check["eval_worlds"], check["eval_seed"]
     print(f"{args.algo} on 4v2-calm, {check['steps']} environment steps of {check['num_envs']} worlds, "
           f"{episodes} evaluation episodes (seed {eval_seed})")
+    # The two bars of reference, on the same worlds, as test_samarl.py's check computes them.
+    bare = samarl.make_env("4v2-calm", num_envs=episodes, seed=eval_seed)
+    gen = torch.Generator().manual_seed(0)
+    for name, policy in (("standing still", lambda obs: torch.zeros(obs.shape[:-1] + (3,))),
+                         ("random actions", lambda obs: torch.rand(obs.shape[:-1] + (3,), generator=gen) * 2 - 1)):
+        metrics, _ = run_episodes(bare, policy, seed=eval_seed)
+        print(f"{name}: return {metrics['return'].mean():.1f}, collisions per episode {metrics['collisions'].mean():.1f}")
     print("| seed | untrained: return stochastic, deterministic; formation (stochastic) "
           "| trained: return stochastic, deterministic; formation (stochastic) | formation ratio |")
     print("|---:|---|---|---:|")
