@@ -243,7 +243,7 @@ def test_mappo_learns_to_keep_formation_on_4v2_calm():
     (`python scripts/learning_check_seeds.py --algo mappo`), the return of its stochastic policy rose in three
     (-563 to -418, -682 to -590, -623 to -120) and fell in one (-658 to -853). Its deterministic
     policy (-76 to -445) stays below standing still (about -29), though far above random actions
-    (-878). What it learned in every seed is the formation term of the reward: the stochastic
+    (about -880). What it learned in every seed is the formation term of the reward: the stochastic
     policy's formation penalty fell to 0.22-0.28 of the untrained policy's (0.95 with the actor's
     learning rate at 1e-12). That is the check (under 0.6)."""
     env = samarl.make_env("4v2-calm", num_envs=32, seed=0, autoreset=True)
