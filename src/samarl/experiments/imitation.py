@@ -1,0 +1,263 @@
+"""Can a learner's actor hold a tracking policy? Its actor trained to imitate the scripted controller.
+
+The scripted controller (`samarl.env.scripted`) reads only an AUV's local observation, the same
+one every actor gets, and tracks (tracking accuracy 0.93 on 4v2-calm's final-evaluation worlds,
+docs/results/README.md). Here an algorithm's actor, with its own architecture and input
+(observation and agent one-hot), is fitted by regression onto the scripted controller's actions,
+with DAgger (Ross, Gordon and Bagnell 2011, "A Reduction of Imitation Learning and Structured
+Prediction to No-Regret Online Learning"): round 0 collects the observations the scripted
+controller visits; every later round drives the worlds with the fitted actor (its deterministic
+action, as evaluated), labels the observations it visits with what the scripted controller would
+have done, and refits on everything collected so far. The fitted actor is then evaluated like a
+trained run (SPEC §10: deterministic policy, one episode in each of `episodes` worlds seeded
+`2_000_000 + seed`) beside the scripted controller on the same worlds.
+
+If the imitating actor tracks close to the scripted controller, the observation carries what
+tracking needs and the actor can represent it: what a reinforcement learner lacks at a short budget
+is the learning signal and the steps, not information or capacity. This is a diagnostic, not a
+training method of the package: no algorithm is pretrained with it.
+
+    python -m samarl.experiments.imitation --algo samarl --preset 4v2-calm --seeds 0,1,2
+
+The regression target is the scripted action in [-1, 1]^3 and the loss the mean squared error of
+the actor's deterministic action: tanh(mean) for the squashed-Gaussian actors (SA-MARL, MASAC,
+MAAC, DSBM), mu(o) for the deterministic ones (MADDPG, MATD3), the Gaussian mean for MAPPO and
+MA-A3C (whose deterministic action clips it to [-1, 1]).
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+from dataclasses import asdict, dataclass, field
+from typing import Any, Sequence
+
+import numpy as np
+import torch
+from torch import nn
+
+import samarl
+from samarl.algos.core.agents import append_agent_id
+from samarl.algos.core.networks import DeterministicTanhPolicy, TanhGaussianPolicy
+from samarl.algos.mappo import GaussianActor
+from samarl.algos.registry import ALGORITHMS, algorithm_class, make_algorithm
+from samarl.env.config import parse_cli_override
+from samarl.env.factory import resolve_config
+from samarl.env.scripted import ScriptedController
+from samarl.experiments.evaluate import run_episodes
+from samarl.experiments.final_eval import final_eval_seed
+from samarl.experiments.runs import write_json_atomic
+from samarl.experiments.stats import mean_ci
+
+METRICS = ("accuracy", "coverage", "distance_error_m", "collisions", "return")
+
+
+def actor_action(actor: nn.Module, obs: torch.Tensor) -> torch.Tensor:
+    """The actor's deterministic action, differentiable: obs [*, N, O] -> [*, N, A].
+
+    Every algorithm's actor reads [o_i, e_i] (`append_agent_id`). A Gaussian actor without a
+    squashing (MAPPO, MA-A3C) gives its mean unclipped, so the loss still has a gradient where the
+    mean lies outside [-1, 1]."""
+    x = append_agent_id(obs)
+    if isinstance(actor, TanhGaussianPolicy):
+        return torch.tanh(actor.distribution_params(x)[0])
+    if isinstance(actor, DeterministicTanhPolicy):
+        return actor(x)
+    if isinstance(actor, GaussianActor):
+        return actor.mean(x)
+    raise TypeError(f"no deterministic action known for an actor of type {type(actor).__name__}")
+
+
+def actor_only(algo_name: str) -> dict[str, Any]:
+    """Configuration overrides for an algorithm built only for its actor: a replay buffer of one
+    row where the algorithm has one (the default 10^6 rows would allocate gigabytes, unused here).
+    Nothing else differs from the algorithm's default configuration, the actor included."""
+    fields = algorithm_class(algo_name).config_class.model_fields
+    return {"buffer_size": 1} if "buffer_size" in fields else {}
+
+
+@dataclass
+class ImitationConfig:
+    preset: str = "4v2-calm"
+    num_envs: int = 16
+    """Worlds collected side by side in each round."""
+    rounds: int = 4
+    """Round 0 follows the scripted controller, rounds 1.. the fitted actor (DAgger)."""
+    steps_per_round: int = 400
+    """Batched steps per round (400: one whole episode of the preset in every world)."""
+    epochs: int = 20
+    """Passes over all rows collected so far, after each round."""
+    batch_size: int = 1024
+    lr: float = 1e-3
+    episodes: int = 20
+    """Evaluation worlds (SPEC §10: at least 20)."""
+    overrides: dict[str, Any] = field(default_factory=dict)
+    """Scenario overrides with dotted keys ({"network.kind": "ideal"}), for training and evaluation worlds."""
+
+    def __post_init__(self) -> None:
+        for name in ("num_envs", "rounds", "steps_per_round", "epochs", "batch_size", "episodes"):
+            if getattr(self, name) < 1:
+                raise ValueError(f"imitation: {name} = {getattr(self, name)} must be at least 1")
+        if not (self.lr > 0 and math.isfinite(self.lr)):
+            raise ValueError(f"imitation: lr = {self.lr} must be a positive finite number")
+
+
+def _collect(env, expert: ScriptedController, actor: nn.Module | None, result, steps: int):
+    """`steps` batched steps driven by the expert (actor None) or by the actor's deterministic
+    action; returns the visited observations [steps * B * N, O], their expert labels and the last
+    StepResult (the worlds auto-reset, so collection continues where it stopped)."""
+    obs_rows, label_rows = [], []
+    for _ in range(steps):
+        obs = result.obs
+        with torch.no_grad():
+            label = expert(obs)
+            action = label if actor is None else actor_action(actor, obs).clamp(-1.0, 1.0)
+        obs_rows.append(obs.reshape(-1, obs.shape[-1]).clone())
+        label_rows.append(label.reshape(-1, label.shape[-1]))
+        result = env.step(action)
+    return torch.cat(obs_rows), torch.cat(label_rows), result
+
+
+def imitation_loss(actor: nn.Module, obs: torch.Tensor, labels: torch.Tensor, n_agents: int) -> torch.Tensor:
+    """Mean squared error of the actor's deterministic action against the labels: rows of
+    observations [R, O] (or agent sets [R / N, N, O]) and their labels [R, A]."""
+    sets = obs.reshape(-1, n_agents, obs.shape[-1])
+    return (actor_action(actor, sets) - labels.reshape(sets.shape[0], n_agents, -1)).pow(2).mean()
+
+
+def _fit(actor: nn.Module, optim: torch.optim.Optimizer, obs: torch.Tensor, labels: torch.Tensor,
+         n_agents: int, epochs: int, batch_size: int, generator: torch.Generator) -> float:
+    """Minibatch regression of the actor's deterministic action onto the labels; returns the mean
+    loss of the last epoch. Rows are grouped back into whole [N, O] agent sets, because the
+    actor's input carries the agent's one-hot."""
+    sets = obs.view(-1, n_agents, obs.shape[-1])
+    targets = labels.view(-1, n_agents, labels.shape[-1])
+    per_batch = max(1, batch_size // n_agents)
+    last = float("nan")
+    for _ in range(epochs):
+        order = torch.randperm(sets.shape[0], generator=generator)
+        total, count = 0.0, 0
+        for i in range(0, len(order), per_batch):
+            idx = order[i:i + per_batch]
+            loss = imitation_loss(actor, sets[idx], targets[idx], n_agents)
+            optim.zero_grad(set_to_none=True)
+            loss.backward()
+            optim.step()
+            total, count = total + float(loss.detach()) * len(idx), count + len(idx)
+        last = total / count
+    return last
+
+
+def _metrics(env, policy, seed: int) -> dict[str, float]:
+    metrics, _ = run_episodes(env, policy, seed=seed)
+    return {k: float(np.mean(metrics[k])) for k in METRICS}
+
+
+def imitate(algo_name: str, seed: int, config: ImitationConfig | None = None, log=None,
+            scripted: dict[str, float] | None = None) -> dict[str, Any]:
+    """Fit `algo_name`'s actor (built with its default configuration and `seed`) to the scripted
+    controller and evaluate both on the same worlds. Returns the loss after each round's fit, the
+    loss of the untrained actor and of the zero action on round 0's rows (the scales to read the
+    fitted loss against) and both policies' SPEC §10 metrics (means over the evaluation episodes).
+    `scripted`: the scripted controller's metrics on these worlds, if already measured (they depend
+    on the preset, the seed and the number of episodes only)."""
+    c = config or ImitationConfig()
+    if algo_name not in ALGORITHMS:
+        raise ValueError(f"unknown algorithm {algo_name!r}; choose one of {sorted(ALGORITHMS)}")
+    env = samarl.make_env(c.preset, num_envs=c.num_envs, seed=seed, autoreset=True, overrides=c.overrides)
+    algo = make_algorithm(algo_name, env.spec, actor_only(algo_name), seed=seed)
+    actor = algo.actor
+    expert = ScriptedController.for_env(env)
+    optim = torch.optim.Adam(actor.parameters(), lr=c.lr)
+    generator = torch.Generator().manual_seed(seed)
+    obs_all, label_all, losses = [], [], []
+    result = env.reset(seed=seed)
+    for round_index in range(c.rounds):
+        obs, labels, result = _collect(env, expert, actor if round_index > 0 else None, result, c.steps_per_round)
+        obs_all.append(obs)
+        label_all.append(labels)
+        if round_index == 0:  # the scales the fitted loss compares with, on the scripted controller's rows
+            with torch.no_grad():
+                untrained_loss = float(imitation_loss(actor, obs, labels, env.n_agents))
+            zero_action_loss = float(labels.pow(2).mean())
+        loss = _fit(actor, optim, torch.cat(obs_all), torch.cat(label_all), env.n_agents, c.epochs, c.batch_size,
+                    generator)
+        losses.append(loss)
+        if log is not None:
+            scale = f" (untrained {untrained_loss:.4f}, zero action {zero_action_loss:.4f})" if round_index == 0 else ""
+            log(f"{algo_name} seed {seed} round {round_index}: {sum(len(o) for o in obs_all)} rows, "
+                f"loss {loss:.5f}{scale}")
+    eval_seed = final_eval_seed(seed)
+    eval_env = samarl.make_env(c.preset, num_envs=c.episodes, seed=eval_seed, overrides=c.overrides)
+    imitated = _metrics(eval_env, lambda obs: algo.act(obs, None, deterministic=True), eval_seed)
+    if scripted is None:
+        scripted = _metrics(eval_env, ScriptedController.for_env(eval_env), eval_seed)
+    return {"algo": algo_name, "seed": seed, "eval_seed": eval_seed, "losses": losses,
+            "untrained_loss": untrained_loss, "zero_action_loss": zero_action_loss,
+            "imitation": imitated, "scripted": scripted}
+
+
+def summary_table(results: Sequence[dict[str, Any]]) -> str:
+    """Markdown: every seed's metrics of the imitating actor and of the scripted controller, then,
+    for an algorithm run on several seeds, the mean over them with its 95 % t-interval."""
+    lines = ["| algorithm | seed | policy | " + " | ".join(METRICS) + " |", "|---|---:|---|" + "---:|" * len(METRICS)]
+    for r in results:
+        for policy in ("imitation", "scripted"):
+            cells = " | ".join(f"{r[policy][k]:.3f}" if k != "return" else f"{r[policy][k]:.1f}" for k in METRICS)
+            lines.append(f"| {r['algo']} | {r['seed']} | {policy} | {cells} |")
+    for algo in dict.fromkeys(r["algo"] for r in results):
+        rows = [r for r in results if r["algo"] == algo]
+        if len(rows) < 2:  # one seed gives no interval
+            continue
+        for policy in ("imitation", "scripted"):
+            cells = []
+            for k in METRICS:
+                s = mean_ci([r[policy][k] for r in rows])
+                cells.append(f"{s.mean:.3f} [{s.low:.3f}, {s.high:.3f}]")
+            lines.append(f"| {algo} | mean of {len(rows)} | {policy} | " + " | ".join(cells) + " |")
+    return "\n".join(lines)
+
+
+def main(argv: Sequence[str] | None = None) -> list[dict[str, Any]]:
+    defaults = ImitationConfig()
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--algo", action="append", choices=sorted(ALGORITHMS),
+                   help="algorithm whose actor imitates (repeatable; default samarl)")
+    p.add_argument("--preset", default=defaults.preset)
+    p.add_argument("--seeds", default="0,1,2", help="comma-separated seeds")
+    p.add_argument("--rounds", type=int, default=defaults.rounds)
+    p.add_argument("--steps-per-round", type=int, default=defaults.steps_per_round)
+    p.add_argument("--num-envs", type=int, default=defaults.num_envs)
+    p.add_argument("--epochs", type=int, default=defaults.epochs)
+    p.add_argument("--episodes", type=int, default=defaults.episodes)
+    p.add_argument("--set", action="append", default=[], metavar="SECTION.FIELD=VALUE",
+                   help="scenario override, as for `samarl evaluate` (repeatable)")
+    p.add_argument("--json", metavar="PATH", help="also write the results as JSON")
+    args = p.parse_args(argv)
+    torch.set_num_threads(1)  # as the trainer runs
+    try:
+        seeds = [int(s) for s in args.seeds.split(",")]
+    except ValueError:
+        p.error(f"--seeds {args.seeds!r}: give comma-separated integers, e.g. 0,1,2")
+    try:  # a bad setting or scenario fails here, before any work, with what was wrong
+        config = ImitationConfig(preset=args.preset, num_envs=args.num_envs, rounds=args.rounds,
+                                 steps_per_round=args.steps_per_round, epochs=args.epochs, episodes=args.episodes,
+                                 overrides=dict(parse_cli_override(text) for text in args.set))
+        resolve_config(config.preset, config.overrides)
+    except ValueError as error:  # ConfigError included
+        p.error(str(error))
+    results: list[dict[str, Any]] = []
+    for algo in args.algo or ["samarl"]:
+        for seed in seeds:
+            reference = next((r["scripted"] for r in results if r["seed"] == seed), None)
+            results.append(imitate(algo, seed, config, log=print, scripted=reference))
+    print(f"\n{args.preset}: {config.rounds} rounds of {config.steps_per_round} steps x {config.num_envs} worlds, "
+          f"{config.episodes} evaluation worlds per seed (seed 2,000,000 + seed)\n")
+    print(summary_table(results))
+    if args.json:
+        write_json_atomic(args.json, {"config": asdict(config), "results": results})
+    return results
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,96 @@
+"""The imitation diagnostic: every actor's differentiable action is the one its algorithm evaluates,
+the regression learns, and SA-MARL's actor can hold the scripted controller's tracking."""
+
+from __future__ import annotations
+
+import pytest
+import torch
+
+import samarl
+from samarl.algos.registry import ALGORITHMS, make_algorithm
+from samarl.env.scripted import ScriptedController
+from samarl.experiments.imitation import (
+    ImitationConfig, _collect, _fit, actor_action, actor_only, imitate, imitation_loss,
+)
+
+
+@pytest.mark.parametrize("name", sorted(ALGORITHMS))
+def test_the_fitted_action_is_the_evaluated_one(name):
+    """The regression fits `actor_action`; evaluation runs `act(deterministic=True)`. They must be
+    the same action (up to the clip to [-1, 1] of the unsquashed Gaussian actors)."""
+    env = samarl.make_env("4v2-calm", num_envs=3, seed=0)
+    obs = env.reset(seed=0).obs
+    algo = make_algorithm(name, env.spec, actor_only(name), seed=0)
+    # Push the actors' outputs away from zero so the clip matters for the unsquashed ones.
+    with torch.no_grad():
+        for p in algo.actor.parameters():
+            p.mul_(30.0)
+    fitted = actor_action(algo.actor, obs)
+    assert fitted.requires_grad
+    evaluated = algo.act(obs, None, deterministic=True)
+    torch.testing.assert_close(fitted.detach().clamp(-1.0, 1.0), evaluated)
+
+
+def test_an_unknown_actor_is_refused():
+    with pytest.raises(TypeError, match="Linear"):
+        actor_action(torch.nn.Linear(3, 3), torch.zeros(1, 2, 1))
+
+
+@pytest.mark.parametrize("field, value", [("rounds", 0), ("num_envs", 0), ("epochs", -1), ("lr", 0.0),
+                                          ("lr", float("nan"))])
+def test_a_bad_setting_names_itself(field, value):
+    with pytest.raises(ValueError, match=field):
+        ImitationConfig(**{field: value})
+
+
+def test_an_unknown_algorithm_is_refused():
+    with pytest.raises(ValueError, match="unknown algorithm 'ppo'"):
+        imitate("ppo", seed=0)
+
+
+def test_the_regression_fits_rows_it_did_not_see():
+    """Fitted on one set of worlds' scripted steps, the actor's error on other worlds' falls to a
+    fraction of the untrained actor's."""
+    env = samarl.make_env("4v2-calm", num_envs=8, seed=0, autoreset=True)
+    expert = ScriptedController.for_env(env)
+    obs, labels, _ = _collect(env, expert, None, env.reset(seed=0), steps=60)
+    held_env = samarl.make_env("4v2-calm", num_envs=4, seed=1, autoreset=True)
+    held_obs, held_labels, _ = _collect(held_env, expert, None, held_env.reset(seed=1), steps=60)
+    algo = make_algorithm("samarl", env.spec, actor_only("samarl"), seed=0)
+
+    def held_error() -> float:
+        with torch.no_grad():
+            return float(imitation_loss(algo.actor, held_obs, held_labels, env.n_agents))
+
+    before = held_error()
+    _fit(algo.actor, torch.optim.Adam(algo.actor.parameters(), lr=1e-3), obs, labels, env.n_agents, epochs=8,
+         batch_size=256, generator=torch.Generator().manual_seed(0))
+    assert held_error() < 0.5 * before
+
+
+@pytest.mark.slow
+def test_samarls_actor_imitates_the_scripted_controller_on_4v2_calm():
+    """About 1 min on one core. The default diagnostic (4 DAgger rounds of 400 steps x 16 worlds):
+    the imitating actor must track at least 0.8 as often as the scripted controller on the same 20
+    worlds; docs/sa-marl.md has every algorithm's and seed's figures (0.917 against 0.929 for
+    SA-MARL seed 0). The regression's last loss was 0.0015-0.0019 in all 24 runs at 4v2-calm
+    there; on round 0's rows of seed 0 a zero action scores 0.098 and the untrained actors
+    0.098-0.116. (The loss need not fall from round to round: each DAgger round adds the states
+    the fitted actor drifts into, which are harder to fit.)"""
+    result = imitate("samarl", seed=0)
+    assert result["imitation"]["accuracy"] >= 0.8 * result["scripted"]["accuracy"]
+    assert result["losses"][-1] < 0.01
+
+
+@pytest.mark.parametrize("argv, message", [
+    (["--set", "reward.w_trak=2"], "reward.w_trak: unknown key"),
+    (["--preset", "5v2"], "unknown preset '5v2'"),
+    (["--rounds", "0"], "rounds = 0 must be at least 1"),
+    (["--seeds", "0,a"], "comma-separated integers"),
+])
+def test_the_command_refuses_bad_input_before_any_work(argv, message, capsys):
+    from samarl.experiments.imitation import main
+
+    with pytest.raises(SystemExit):
+        main(argv)
+    assert message in capsys.readouterr().err
