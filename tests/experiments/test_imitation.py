@@ -10,7 +10,7 @@ import samarl
 from samarl.algos.registry import ALGORITHMS, make_algorithm
 from samarl.env.scripted import ScriptedController
 from samarl.experiments.imitation import (
-    ImitationConfig, _collect, _fit, actor_action, actor_only, imitate, imitation_loss,
+    ImitationConfig, _collect, _fit, actor_action, actor_only, check_finetune, finetune, imitate, imitation_loss,
 )
 
 
@@ -37,7 +37,7 @@ def test_an_unknown_actor_is_refused():
 
 
 @pytest.mark.parametrize("field, value", [("rounds", 0), ("num_envs", 0), ("epochs", -1), ("lr", 0.0),
-                                          ("lr", float("nan"))])
+                                          ("lr", float("nan")), ("critic_warmup_steps", -1), ("finetune_steps", -5)])
 def test_a_bad_setting_names_itself(field, value):
     with pytest.raises(ValueError, match=field):
         ImitationConfig(**{field: value})
@@ -46,6 +46,31 @@ def test_a_bad_setting_names_itself(field, value):
 def test_an_unknown_algorithm_is_refused():
     with pytest.raises(ValueError, match="unknown algorithm 'ppo'"):
         imitate("ppo", seed=0)
+
+
+@pytest.mark.parametrize("name", ["mappo", "maa3c"])
+def test_fine_tuning_refuses_the_on_policy_algorithms(name):
+    with pytest.raises(ValueError, match=f"off-policy algorithms only, not '{name}'"):
+        check_finetune(name, ImitationConfig(finetune_steps=100))
+    check_finetune(name, ImitationConfig())  # imitation alone runs every algorithm
+
+
+def test_the_critic_phase_leaves_the_actor_and_the_second_phase_trains_it():
+    """Phase 1 updates the critic with the actor's learning rate at 0; phase 2 updates both, and
+    the configured learning rate is back afterwards."""
+    env = samarl.make_env("4v2-calm", num_envs=4, seed=0, autoreset=True)
+    algo = make_algorithm("samarl", env.spec, {"buffer_size": 1_000, "batch_size": 32}, seed=0)  # updates from step 8
+    actor0 = {k: v.clone() for k, v in algo.actor.state_dict().items()}
+    critic0 = {k: v.clone() for k, v in algo.critic.state_dict().items()}
+
+    def moved(before, module) -> bool:
+        return any(not torch.equal(before[k], v) for k, v in module.state_dict().items())
+
+    finetune(algo, env, ImitationConfig(critic_warmup_steps=200), seed=0)
+    assert not moved(actor0, algo.actor) and moved(critic0, algo.critic)
+    finetune(algo, env, ImitationConfig(finetune_steps=200), seed=0)
+    assert moved(actor0, algo.actor)
+    assert [g["lr"] for g in algo.actor_optim.param_groups] == [algo.config.actor_lr]
 
 
 def test_the_regression_fits_rows_it_did_not_see():
@@ -87,6 +112,8 @@ def test_samarls_actor_imitates_the_scripted_controller_on_4v2_calm():
     (["--preset", "5v2"], "unknown preset '5v2'"),
     (["--rounds", "0"], "rounds = 0 must be at least 1"),
     (["--seeds", "0,a"], "comma-separated integers"),
+    (["--algo", "mappo", "--finetune-steps", "10"], "off-policy algorithms only, not 'mappo'"),
+    (["--algo-set", "actor_rl=1e-4"], "actor_rl"),
 ])
 def test_the_command_refuses_bad_input_before_any_work(argv, message, capsys):
     from samarl.experiments.imitation import main

@@ -14,10 +14,13 @@ trained run (SPEC §10: deterministic policy, one episode in each of `episodes` 
 
 If the imitating actor tracks close to the scripted controller, the observation carries what
 tracking needs and the actor can represent it: what a reinforcement learner lacks at a short budget
-is the learning signal and the steps, not information or capacity. This is a diagnostic, not a
-training method of the package: no algorithm is pretrained with it.
+is the learning signal and the steps, not information or capacity. With `critic_warmup_steps` /
+`finetune_steps` the imitating algorithm then goes on with its own updates (`finetune`), which
+shows whether those updates keep a policy that tracks (docs/sa-marl.md: on 4v2-calm they do not).
+This is a diagnostic, not a training method of the package: no algorithm is pretrained with it.
 
     python -m samarl.experiments.imitation --algo samarl --preset 4v2-calm --seeds 0,1,2
+    python -m samarl.experiments.imitation --algo matd3 --critic-warmup-steps 8000 --finetune-steps 16000
 
 The regression target is the scripted action in [-1, 1]^3 and the loss the mean squared error of
 the actor's deterministic action: tanh(mean) for the squashed-Gaussian actors (SA-MARL, MASAC,
@@ -29,7 +32,9 @@ from __future__ import annotations
 
 import argparse
 import math
+import tempfile
 from dataclasses import asdict, dataclass, field
+from pathlib import Path
 from typing import Any, Sequence
 
 import numpy as np
@@ -39,8 +44,9 @@ from torch import nn
 import samarl
 from samarl.algos.core.agents import append_agent_id
 from samarl.algos.core.networks import DeterministicTanhPolicy, TanhGaussianPolicy
+from samarl.algos.core.trainer import Trainer, TrainerConfig
 from samarl.algos.mappo import GaussianActor
-from samarl.algos.registry import ALGORITHMS, algorithm_class, make_algorithm
+from samarl.algos.registry import ALGORITHMS, algorithm_class, algorithm_config, make_algorithm
 from samarl.env.config import parse_cli_override
 from samarl.env.factory import resolve_config
 from samarl.env.scripted import ScriptedController
@@ -68,12 +74,44 @@ def actor_action(actor: nn.Module, obs: torch.Tensor) -> torch.Tensor:
     raise TypeError(f"no deterministic action known for an actor of type {type(actor).__name__}")
 
 
-def actor_only(algo_name: str) -> dict[str, Any]:
-    """Configuration overrides for an algorithm built only for its actor: a replay buffer of one
-    row where the algorithm has one (the default 10^6 rows would allocate gigabytes, unused here).
-    Nothing else differs from the algorithm's default configuration, the actor included."""
+def actor_only(algo_name: str, buffer_rows: int = 1) -> dict[str, Any]:
+    """Configuration overrides for an algorithm built for its actor: a replay buffer of
+    `buffer_rows` rows where the algorithm has one (one when it is not used; the default 10^6 rows
+    would allocate gigabytes). Nothing else differs from the algorithm's default configuration."""
     fields = algorithm_class(algo_name).config_class.model_fields
-    return {"buffer_size": 1} if "buffer_size" in fields else {}
+    return {"buffer_size": buffer_rows} if "buffer_size" in fields else {}
+
+
+def check_finetune(algo_name: str, config: "ImitationConfig") -> None:
+    """Fine-tuning needs a replay buffer for both phases: refused for the on-policy algorithms."""
+    if config.finetunes and "buffer_size" not in algorithm_class(algo_name).config_class.model_fields:
+        raise ValueError(f"imitation: fine-tuning runs the off-policy algorithms only, not {algo_name!r}")
+
+
+def finetune(algo, env, config: "ImitationConfig", seed: int, log=None) -> None:
+    """Train the imitating algorithm with its own updates, in two phases of the package's `Trainer`
+    (no random warm-up steps: the actor collects from the start, with its stochastic actions):
+    `critic_warmup_steps` with the actor's learning rate at 0, then `finetune_steps` with every
+    learning rate as configured. Off-policy algorithms only (their buffer holds both phases)."""
+    groups = algo.actor_optim.param_groups
+    rates = [group["lr"] for group in groups]
+    with tempfile.TemporaryDirectory() as run_dir:
+        for phase, steps in (("critic", config.critic_warmup_steps), ("all", config.finetune_steps)):
+            if steps == 0:
+                continue
+            for group, rate in zip(groups, rates):
+                group["lr"] = 0.0 if phase == "critic" else rate
+            cfg = TrainerConfig(total_env_steps=steps, num_envs=env.num_envs, warmup_steps=0, eval_interval=0,
+                                checkpoint_interval=0, seed=seed, run_dir=str(Path(run_dir) / phase), progress=False)
+            trainer = Trainer(cfg, algo, env)
+            try:
+                summary = trainer.train()
+            finally:
+                trainer.close()
+            if log is not None:
+                log(f"{algo.name} seed {seed} fine-tuning, {phase} updated: {steps} steps, {summary.get('updates')} updates")
+    for group, rate in zip(groups, rates):
+        group["lr"] = rate
 
 
 @dataclass
@@ -91,8 +129,15 @@ class ImitationConfig:
     lr: float = 1e-3
     episodes: int = 20
     """Evaluation worlds (SPEC §10: at least 20)."""
+    critic_warmup_steps: int = 0
+    """Fine-tuning, phase 1: environment steps of the algorithm's own updates with the actor's
+    learning rate at 0, so its critic learns the imitating policy's values first (0: no fine-tuning)."""
+    finetune_steps: int = 0
+    """Fine-tuning, phase 2: environment steps of the algorithm's own updates, actor included."""
     overrides: dict[str, Any] = field(default_factory=dict)
     """Scenario overrides with dotted keys ({"network.kind": "ideal"}), for training and evaluation worlds."""
+    algo_overrides: dict[str, Any] = field(default_factory=dict)
+    """Algorithm configuration overrides ({"actor_lr": 1e-4}); they may change the actor built too."""
 
     def __post_init__(self) -> None:
         for name in ("num_envs", "rounds", "steps_per_round", "epochs", "batch_size", "episodes"):
@@ -100,6 +145,13 @@ class ImitationConfig:
                 raise ValueError(f"imitation: {name} = {getattr(self, name)} must be at least 1")
         if not (self.lr > 0 and math.isfinite(self.lr)):
             raise ValueError(f"imitation: lr = {self.lr} must be a positive finite number")
+        for name in ("critic_warmup_steps", "finetune_steps"):
+            if getattr(self, name) < 0:
+                raise ValueError(f"imitation: {name} = {getattr(self, name)} must be at least 0")
+
+    @property
+    def finetunes(self) -> bool:
+        return self.critic_warmup_steps + self.finetune_steps > 0
 
 
 def _collect(env, expert: ScriptedController, actor: nn.Module | None, result, steps: int):
@@ -165,7 +217,9 @@ def imitate(algo_name: str, seed: int, config: ImitationConfig | None = None, lo
     if algo_name not in ALGORITHMS:
         raise ValueError(f"unknown algorithm {algo_name!r}; choose one of {sorted(ALGORITHMS)}")
     env = samarl.make_env(c.preset, num_envs=c.num_envs, seed=seed, autoreset=True, overrides=c.overrides)
-    algo = make_algorithm(algo_name, env.spec, actor_only(algo_name), seed=seed)
+    check_finetune(algo_name, c)
+    rows = c.critic_warmup_steps + c.finetune_steps
+    algo = make_algorithm(algo_name, env.spec, {**actor_only(algo_name, max(1, rows)), **c.algo_overrides}, seed=seed)
     actor = algo.actor
     expert = ScriptedController.for_env(env)
     optim = torch.optim.Adam(actor.parameters(), lr=c.lr)
@@ -192,9 +246,17 @@ def imitate(algo_name: str, seed: int, config: ImitationConfig | None = None, lo
     imitated = _metrics(eval_env, lambda obs: algo.act(obs, None, deterministic=True), eval_seed)
     if scripted is None:
         scripted = _metrics(eval_env, ScriptedController.for_env(eval_env), eval_seed)
-    return {"algo": algo_name, "seed": seed, "eval_seed": eval_seed, "losses": losses,
-            "untrained_loss": untrained_loss, "zero_action_loss": zero_action_loss,
-            "imitation": imitated, "scripted": scripted}
+    out = {"algo": algo_name, "seed": seed, "eval_seed": eval_seed, "losses": losses,
+           "untrained_loss": untrained_loss, "zero_action_loss": zero_action_loss,
+           "imitation": imitated, "scripted": scripted}
+    if c.finetunes:
+        finetune(algo, env, c, seed, log)
+        out["finetuned"] = _metrics(eval_env, lambda obs: algo.act(obs, None, deterministic=True), eval_seed)
+    return out
+
+
+def _policies(result: dict[str, Any]) -> tuple[str, ...]:
+    return ("imitation", "finetuned", "scripted") if "finetuned" in result else ("imitation", "scripted")
 
 
 def summary_table(results: Sequence[dict[str, Any]]) -> str:
@@ -202,14 +264,14 @@ def summary_table(results: Sequence[dict[str, Any]]) -> str:
     for an algorithm run on several seeds, the mean over them with its 95 % t-interval."""
     lines = ["| algorithm | seed | policy | " + " | ".join(METRICS) + " |", "|---|---:|---|" + "---:|" * len(METRICS)]
     for r in results:
-        for policy in ("imitation", "scripted"):
+        for policy in _policies(r):
             cells = " | ".join(f"{r[policy][k]:.3f}" if k != "return" else f"{r[policy][k]:.1f}" for k in METRICS)
             lines.append(f"| {r['algo']} | {r['seed']} | {policy} | {cells} |")
     for algo in dict.fromkeys(r["algo"] for r in results):
         rows = [r for r in results if r["algo"] == algo]
         if len(rows) < 2:  # one seed gives no interval
             continue
-        for policy in ("imitation", "scripted"):
+        for policy in _policies(rows[0]):
             cells = []
             for k in METRICS:
                 s = mean_ci([r[policy][k] for r in rows])
@@ -230,8 +292,14 @@ def main(argv: Sequence[str] | None = None) -> list[dict[str, Any]]:
     p.add_argument("--num-envs", type=int, default=defaults.num_envs)
     p.add_argument("--epochs", type=int, default=defaults.epochs)
     p.add_argument("--episodes", type=int, default=defaults.episodes)
+    p.add_argument("--critic-warmup-steps", type=int, default=defaults.critic_warmup_steps,
+                   help="then fine-tune: environment steps of updates with the actor frozen (off-policy algorithms)")
+    p.add_argument("--finetune-steps", type=int, default=defaults.finetune_steps,
+                   help="then environment steps of the algorithm's own updates, actor included")
     p.add_argument("--set", action="append", default=[], metavar="SECTION.FIELD=VALUE",
                    help="scenario override, as for `samarl evaluate` (repeatable)")
+    p.add_argument("--algo-set", action="append", default=[], metavar="KEY=VALUE",
+                   help="algorithm configuration override, as for `samarl train` (repeatable)")
     p.add_argument("--json", metavar="PATH", help="also write the results as JSON")
     args = p.parse_args(argv)
     torch.set_num_threads(1)  # as the trainer runs
@@ -242,8 +310,13 @@ def main(argv: Sequence[str] | None = None) -> list[dict[str, Any]]:
     try:  # a bad setting or scenario fails here, before any work, with what was wrong
         config = ImitationConfig(preset=args.preset, num_envs=args.num_envs, rounds=args.rounds,
                                  steps_per_round=args.steps_per_round, epochs=args.epochs, episodes=args.episodes,
-                                 overrides=dict(parse_cli_override(text) for text in args.set))
+                                 critic_warmup_steps=args.critic_warmup_steps, finetune_steps=args.finetune_steps,
+                                 overrides=dict(parse_cli_override(text) for text in args.set),
+                                 algo_overrides=dict(parse_cli_override(text) for text in args.algo_set))
         resolve_config(config.preset, config.overrides)
+        for algo in args.algo or ["samarl"]:
+            check_finetune(algo, config)
+            algorithm_config(algo, config.algo_overrides)
     except ValueError as error:  # ConfigError included
         p.error(str(error))
     results: list[dict[str, Any]] = []
