@@ -121,3 +121,18 @@ def test_the_command_refuses_bad_input_before_any_work(argv, message, capsys):
     with pytest.raises(SystemExit):
         main(argv)
     assert message in capsys.readouterr().err
+
+
+def test_the_critic_probes_returns_restart_at_each_episode_end():
+    """scripts/critic_probe.py's G_t = r_t + gamma G_{t+1}, cut where an episode ends."""
+    import importlib.util
+    from pathlib import Path
+
+    path = Path(__file__).resolve().parents[2] / "scripts" / "critic_probe.py"
+    spec = importlib.util.spec_from_file_location("critic_probe", path)
+    probe = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(probe)
+    reward = torch.tensor([[1.0], [2.0], [4.0], [8.0]])
+    done = torch.tensor([False, True, False, False])
+    returns = probe.discounted_returns(reward, done, gamma=0.5)
+    torch.testing.assert_close(returns, torch.tensor([[1.0 + 0.5 * 2.0], [2.0], [4.0 + 0.5 * 8.0], [8.0]]))

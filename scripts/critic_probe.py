@@ -1,0 +1,122 @@
+"""What MATD3's critic has learned of a tracking policy: does it rank the scripted action first?
+
+The imitation diagnostic (`samarl.experiments.imitation`, docs/sa-marl.md) fits MATD3's actor to
+the scripted controller; then the critic alone is trained on that policy's own experience (the
+actor's learning rate at 0), and, after each phase below, 2,048 transitions are drawn from the
+replay buffer and the critic asked, agent by agent: with every other agent on its scripted action,
+is Q_i(s, scripted action of i) above Q_i(s, another action of i)? The others: the action in the
+buffer (the actor's, with exploration noise), a uniform random one, zero (the command "stop"),
+and the opposite of the scripted one. A critic that has learned the value of actions ranks the
+scripted action above the random, zero and opposite ones in most pairs; about half means it does
+not tell them apart. Also printed: the mean Q beside the mean discounted return of the same
+transitions (gamma of MATD3's configuration, summed forward inside the buffer's episodes, which
+are cut where a phase's steps end, so the sums are short for the transitions just before), and
+how far the actor's action is from the scripted one.
+
+    python scripts/critic_probe.py                                  # seed 0: 8,000 critic steps, then 4,000 full steps
+    python scripts/critic_probe.py --critic-warmup-steps 32000
+
+MATD3 only (its critic is one function of state and joint action); about 4 min on one core.
+"""
+
+from __future__ import annotations
+
+import argparse
+
+import torch
+
+import samarl
+from samarl.algos.core.agents import joint_actions
+from samarl.algos.registry import make_algorithm
+from samarl.env.scripted import ScriptedController
+from samarl.experiments.imitation import ImitationConfig, _collect, _fit, actor_action, finetune
+
+PAIRS = 2_048
+
+
+def discounted_returns(reward: torch.Tensor, done: torch.Tensor, gamma: float) -> torch.Tensor:
+    """G_t = r_t + gamma G_{t+1} inside each episode, backwards over the buffer's time-ordered rows
+    of one world: reward [T, N], done [T] -> [T, N]."""
+    out = torch.zeros_like(reward)
+    running = torch.zeros_like(reward[0])
+    for t in range(reward.shape[0] - 1, -1, -1):
+        running = reward[t] + gamma * running * (~done[t]).float()
+        out[t] = running
+    return out
+
+
+def probe(algo, expert, num_envs: int, generator: torch.Generator, cuts: list[int]) -> dict[str, float]:
+    """`cuts`: buffer sizes at which a phase ended; each phase's trainer reset the worlds, so an
+    episode ends there too."""
+    buf = algo.buffer
+    size = buf.size
+    # Rows are stored a batched step at a time: row r is world r % B of step r // B (no wrap here).
+    reward = buf.storage["reward"][:size].view(-1, num_envs, algo.spec.n_agents)
+    done = (buf.storage["terminated"][:size] | buf.storage["truncated"][:size]).view(-1, num_envs).clone()
+    for cut in cuts:
+        done[cut // num_envs - 1] = True
+    returns = torch.stack([discounted_returns(reward[:, w], done[:, w], algo.config.gamma) for w in range(num_envs)], 1)
+    returns = returns.reshape(size, -1)
+    idx = torch.randint(size, (PAIRS,), generator=generator)
+    obs, state, taken = buf.storage["obs"][idx], buf.storage["state"][idx], buf.storage["actions"][idx]
+    with torch.no_grad():
+        scripted = expert(obs)
+        n = scripted.shape[1]
+
+        def q(actions: torch.Tensor) -> torch.Tensor:
+            return algo.q_values(algo.critic, state, joint_actions(actions))[0]  # [PAIRS, N], member 1
+
+        q_scripted = q(scripted)
+        out = {"Q mean": float(q_scripted.mean()), "discounted return mean": float(returns[idx].mean()),
+               "|actor - scripted|": float((actor_action(algo.actor, obs).clamp(-1, 1) - scripted).norm(dim=-1).mean())}
+        others = {"buffer action": taken, "random": torch.rand(scripted.shape, generator=generator) * 2 - 1,
+                  "zero": torch.zeros_like(scripted), "opposite": -scripted}
+        for name, other in others.items():
+            wins = []
+            for i in range(n):
+                actions = scripted.clone()
+                actions[:, i] = other[:, i]
+                wins.append((q_scripted[:, i] > q(actions)[:, i]).float().mean())
+            out[f"P[scripted > {name}]"] = float(torch.stack(wins).mean())
+    return out
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--critic-warmup-steps", type=int, default=8_000)
+    parser.add_argument("--finetune-steps", type=int, default=4_000)
+    args = parser.parse_args()
+    torch.set_num_threads(1)
+    config = ImitationConfig()
+    env = samarl.make_env(config.preset, num_envs=config.num_envs, seed=args.seed, autoreset=True)
+    total = args.critic_warmup_steps + args.finetune_steps
+    if total > 1_000_000:
+        parser.error("the probe reads the replay buffer unwrapped: at most 1,000,000 steps in all")
+    algo = make_algorithm("matd3", env.spec, {"buffer_size": max(1, total)}, seed=args.seed)
+    expert = ScriptedController.for_env(env)
+    # The imitation of samarl.experiments.imitation.imitate, with its defaults.
+    optim = torch.optim.Adam(algo.actor.parameters(), lr=config.lr)
+    generator = torch.Generator().manual_seed(args.seed)
+    rows, labels, result = [], [], env.reset(seed=args.seed)
+    for round_index in range(config.rounds):
+        o, label, result = _collect(env, expert, algo.actor if round_index else None, result, config.steps_per_round)
+        rows.append(o)
+        labels.append(label)
+        _fit(algo.actor, optim, torch.cat(rows), torch.cat(labels), env.n_agents, config.epochs, config.batch_size,
+             generator)
+    probe_generator = torch.Generator().manual_seed(1)
+    print(f"MATD3, 4v2-calm, seed {args.seed}, {PAIRS} transitions from the replay buffer per probe")
+    cuts: list[int] = []
+    for phase, steps in (("critic only", args.critic_warmup_steps), ("then all", args.finetune_steps)):
+        if steps == 0:
+            continue
+        finetune(algo, env, ImitationConfig(critic_warmup_steps=steps) if phase == "critic only"
+                 else ImitationConfig(finetune_steps=steps), seed=args.seed)
+        cuts.append(algo.buffer.size)
+        figures = probe(algo, expert, env.num_envs, probe_generator, cuts)
+        print(f"after {steps} steps, {phase}: " + ", ".join(f"{k} {v:.3f}" for k, v in figures.items()), flush=True)
+
+
+if __name__ == "__main__":
+    main()
