@@ -15,6 +15,7 @@ how far the actor's action is from the scripted one.
 
     python scripts/critic_probe.py                                  # seed 0: 8,000 critic steps, then 4,000 full steps
     python scripts/critic_probe.py --critic-warmup-steps 32000
+    python scripts/critic_probe.py --algo-set exploration_noise=0.5   # actions that vary more per state
 
 MATD3 only (its critic is one function of state and joint action); about 4 min on one core.
 """
@@ -28,6 +29,7 @@ import torch
 import samarl
 from samarl.algos.core.agents import joint_actions
 from samarl.algos.registry import make_algorithm
+from samarl.env.config import parse_cli_override
 from samarl.env.scripted import ScriptedController
 from samarl.experiments.imitation import ImitationConfig, _collect, _fit, actor_action, finetune
 
@@ -86,6 +88,8 @@ def main() -> None:
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--critic-warmup-steps", type=int, default=8_000)
     parser.add_argument("--finetune-steps", type=int, default=4_000)
+    parser.add_argument("--algo-set", action="append", default=[], metavar="KEY=VALUE",
+                        help="MATD3 configuration override, e.g. exploration_noise=0.5 (repeatable)")
     args = parser.parse_args()
     torch.set_num_threads(1)
     config = ImitationConfig()
@@ -93,7 +97,11 @@ def main() -> None:
     total = args.critic_warmup_steps + args.finetune_steps
     if total > 1_000_000:
         parser.error("the probe reads the replay buffer unwrapped: at most 1,000,000 steps in all")
-    algo = make_algorithm("matd3", env.spec, {"buffer_size": max(1, total)}, seed=args.seed)
+    try:
+        overrides = dict(parse_cli_override(text) for text in args.algo_set)
+        algo = make_algorithm("matd3", env.spec, {**overrides, "buffer_size": max(1, total)}, seed=args.seed)
+    except ValueError as error:  # ConfigError included
+        parser.error(str(error))
     expert = ScriptedController.for_env(env)
     # The imitation of samarl.experiments.imitation.imitate, with its defaults.
     optim = torch.optim.Adam(algo.actor.parameters(), lr=config.lr)
@@ -106,7 +114,8 @@ def main() -> None:
         _fit(algo.actor, optim, torch.cat(rows), torch.cat(labels), env.n_agents, config.epochs, config.batch_size,
              generator)
     probe_generator = torch.Generator().manual_seed(1)
-    print(f"MATD3, 4v2-calm, seed {args.seed}, {PAIRS} transitions from the replay buffer per probe")
+    print(f"MATD3, 4v2-calm, seed {args.seed}, {PAIRS} transitions from the replay buffer per probe"
+          + (f", {', '.join(args.algo_set)}" if args.algo_set else ""))
     cuts: list[int] = []
     for phase, steps in (("critic only", args.critic_warmup_steps), ("then all", args.finetune_steps)):
         if steps == 0:
