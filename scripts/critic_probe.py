@@ -9,13 +9,13 @@ buffer (the actor's, with exploration noise), a uniform random one, zero (the co
 and the opposite of the scripted one. A critic that has learned the value of actions ranks the
 scripted action above the random, zero and opposite ones in most pairs; about half means it does
 not tell them apart. Also printed: the mean Q beside the mean discounted return of the same
-transitions (gamma of MATD3's configuration, summed forward inside the buffer's episodes, which
-are cut where a phase's steps end, so the sums are short for the transitions just before), and
-how far the actor's action is from the scripted one.
+transitions (gamma 0.99, the tracking task's setting that `samarl train` applies too; summed
+forward inside the buffer's episodes, which are cut where a phase's steps end, so the sums are
+short for the transitions just before), and how far the actor's action is from the scripted one.
 
-    python scripts/critic_probe.py                                  # seed 0: 8,000 critic steps, then 4,000 full steps
+    python scripts/critic_probe.py                                    # seed 0: 8,000 critic steps, then 4,000 full steps
     python scripts/critic_probe.py --critic-warmup-steps 32000
-    python scripts/critic_probe.py --algo-set exploration_noise=0.5   # actions that vary more per state
+    python scripts/critic_probe.py --algo-set exploration_noise=0.3   # actions that vary more per state
 
 MATD3 only (its critic is one function of state and joint action); about 4 min on one core.
 """
@@ -32,6 +32,7 @@ from samarl.algos.registry import make_algorithm
 from samarl.env.config import parse_cli_override
 from samarl.env.scripted import ScriptedController
 from samarl.experiments.imitation import ImitationConfig, _collect, _fit, actor_action, finetune
+from samarl.experiments.train import TRACKING_ALGO_DEFAULTS
 
 PAIRS = 2_048
 
@@ -99,7 +100,8 @@ def main() -> None:
         parser.error("the probe reads the replay buffer unwrapped: at most 1,000,000 steps in all")
     try:
         overrides = dict(parse_cli_override(text) for text in args.algo_set)
-        algo = make_algorithm("matd3", env.spec, {**overrides, "buffer_size": max(1, total)}, seed=args.seed)
+        algo = make_algorithm("matd3", env.spec, {**TRACKING_ALGO_DEFAULTS, **overrides, "buffer_size": max(1, total)},
+                              seed=args.seed)
     except ValueError as error:  # ConfigError included
         parser.error(str(error))
     expert = ScriptedController.for_env(env)

@@ -54,6 +54,7 @@ from samarl.experiments.evaluate import run_episodes
 from samarl.experiments.final_eval import final_eval_seed
 from samarl.experiments.runs import write_json_atomic
 from samarl.experiments.stats import mean_ci
+from samarl.experiments.train import TRACKING_ALGO_DEFAULTS
 
 METRICS = ("accuracy", "coverage", "distance_error_m", "collisions", "return")
 
@@ -207,7 +208,8 @@ def _metrics(env, policy, seed: int) -> dict[str, float]:
 
 def imitate(algo_name: str, seed: int, config: ImitationConfig | None = None, log=None,
             scripted: dict[str, float] | None = None) -> dict[str, Any]:
-    """Fit `algo_name`'s actor (built with its default configuration and `seed`) to the scripted
+    """Fit `algo_name`'s actor (built with its default configuration and `seed`, and the tracking
+    task's settings that `samarl train` applies, `TRACKING_ALGO_DEFAULTS`: gamma 0.99) to the scripted
     controller and evaluate both on the same worlds. Returns the loss after each round's fit, the
     loss of the untrained actor and of the zero action on round 0's rows (the scales to read the
     fitted loss against) and both policies' SPEC §10 metrics (means over the evaluation episodes).
@@ -219,7 +221,8 @@ def imitate(algo_name: str, seed: int, config: ImitationConfig | None = None, lo
     env = samarl.make_env(c.preset, num_envs=c.num_envs, seed=seed, autoreset=True, overrides=c.overrides)
     check_finetune(algo_name, c)
     rows = c.critic_warmup_steps + c.finetune_steps
-    algo = make_algorithm(algo_name, env.spec, {**actor_only(algo_name, max(1, rows)), **c.algo_overrides}, seed=seed)
+    config = {**TRACKING_ALGO_DEFAULTS, **actor_only(algo_name, max(1, rows)), **c.algo_overrides}
+    algo = make_algorithm(algo_name, env.spec, config, seed=seed)
     actor = algo.actor
     expert = ScriptedController.for_env(env)
     optim = torch.optim.Adam(actor.parameters(), lr=c.lr)
@@ -316,7 +319,7 @@ def main(argv: Sequence[str] | None = None) -> list[dict[str, Any]]:
         resolve_config(config.preset, config.overrides)
         for algo in args.algo or ["samarl"]:
             check_finetune(algo, config)
-            algorithm_config(algo, config.algo_overrides)
+            algorithm_config(algo, {**TRACKING_ALGO_DEFAULTS, **config.algo_overrides})
     except ValueError as error:  # ConfigError included
         p.error(str(error))
     results: list[dict[str, Any]] = []
