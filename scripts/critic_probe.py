@@ -28,22 +28,20 @@ import torch
 
 import samarl
 from samarl.algos.core.agents import joint_actions
-from samarl.algos.registry import make_algorithm
 from samarl.env.config import parse_cli_override
 from samarl.env.scripted import ScriptedController
-from samarl.experiments.imitation import ImitationConfig, _collect, _fit, actor_action, finetune
-from samarl.experiments.train import TRACKING_ALGO_DEFAULTS
+from samarl.experiments.imitation import ImitationConfig, actor_action, build_imitator, dagger, finetune
 
 PAIRS = 2_048
 
 
 def discounted_returns(reward: torch.Tensor, done: torch.Tensor, gamma: float) -> torch.Tensor:
-    """G_t = r_t + gamma G_{t+1} inside each episode, backwards over the buffer's time-ordered rows
-    of one world: reward [T, N], done [T] -> [T, N]."""
+    """G_t = r_t + gamma G_{t+1} inside each episode, backwards over time-ordered rows: reward
+    [T, ...], done [T, ...] broadcastable to it (an episode ends after row t) -> [T, ...]."""
     out = torch.zeros_like(reward)
     running = torch.zeros_like(reward[0])
     for t in range(reward.shape[0] - 1, -1, -1):
-        running = reward[t] + gamma * running * (~done[t]).float()
+        running = reward[t] + gamma * running * (~done[t]).to(reward.dtype)
         out[t] = running
     return out
 
@@ -58,8 +56,7 @@ def probe(algo, expert, num_envs: int, generator: torch.Generator, cuts: list[in
     done = (buf.storage["terminated"][:size] | buf.storage["truncated"][:size]).view(-1, num_envs).clone()
     for cut in cuts:
         done[cut // num_envs - 1] = True
-    returns = torch.stack([discounted_returns(reward[:, w], done[:, w], algo.config.gamma) for w in range(num_envs)], 1)
-    returns = returns.reshape(size, -1)
+    returns = discounted_returns(reward, done.unsqueeze(-1), algo.config.gamma).reshape(size, -1)
     idx = torch.randint(size, (PAIRS,), generator=generator)
     obs, state, taken = buf.storage["obs"][idx], buf.storage["state"][idx], buf.storage["actions"][idx]
     with torch.no_grad():
@@ -93,28 +90,17 @@ def main() -> None:
                         help="MATD3 configuration override, e.g. exploration_noise=0.5 (repeatable)")
     args = parser.parse_args()
     torch.set_num_threads(1)
-    config = ImitationConfig()
-    env = samarl.make_env(config.preset, num_envs=config.num_envs, seed=args.seed, autoreset=True)
-    total = args.critic_warmup_steps + args.finetune_steps
-    if total > 1_000_000:
-        parser.error("the probe reads the replay buffer unwrapped: at most 1,000,000 steps in all")
     try:
-        overrides = dict(parse_cli_override(text) for text in args.algo_set)
-        algo = make_algorithm("matd3", env.spec, {**TRACKING_ALGO_DEFAULTS, **overrides, "buffer_size": max(1, total)},
-                              seed=args.seed)
+        config = ImitationConfig(critic_warmup_steps=args.critic_warmup_steps, finetune_steps=args.finetune_steps,
+                                 algo_overrides=dict(parse_cli_override(text) for text in args.algo_set))
+        if config.critic_warmup_steps + config.finetune_steps > 1_000_000:
+            parser.error("the probe reads the replay buffer unwrapped: at most 1,000,000 steps in all")
+        env = samarl.make_env(config.preset, num_envs=config.num_envs, seed=args.seed, autoreset=True)
+        algo = build_imitator("matd3", env, config, args.seed)
     except ValueError as error:  # ConfigError included
         parser.error(str(error))
+    dagger(algo, env, config, args.seed)
     expert = ScriptedController.for_env(env)
-    # The imitation of samarl.experiments.imitation.imitate, with its defaults.
-    optim = torch.optim.Adam(algo.actor.parameters(), lr=config.lr)
-    generator = torch.Generator().manual_seed(args.seed)
-    rows, labels, result = [], [], env.reset(seed=args.seed)
-    for round_index in range(config.rounds):
-        o, label, result = _collect(env, expert, algo.actor if round_index else None, result, config.steps_per_round)
-        rows.append(o)
-        labels.append(label)
-        _fit(algo.actor, optim, torch.cat(rows), torch.cat(labels), env.n_agents, config.epochs, config.batch_size,
-             generator)
     probe_generator = torch.Generator().manual_seed(1)
     print(f"MATD3, 4v2-calm, seed {args.seed}, {PAIRS} transitions from the replay buffer per probe"
           + (f", {', '.join(args.algo_set)}" if args.algo_set else ""))

@@ -206,52 +206,63 @@ def _metrics(env, policy, seed: int) -> dict[str, float]:
     return {k: float(np.mean(metrics[k])) for k in METRICS}
 
 
+def build_imitator(algo_name: str, env, config: ImitationConfig, seed: int):
+    """`algo_name` for `env` with its default configuration, the tracking task's settings that
+    `samarl train` applies (`TRACKING_ALGO_DEFAULTS`: gamma 0.99), a replay buffer for the
+    fine-tuning phases (`actor_only`) and `config.algo_overrides`."""
+    check_finetune(algo_name, config)
+    rows = max(1, config.critic_warmup_steps + config.finetune_steps)
+    overrides = {**TRACKING_ALGO_DEFAULTS, **actor_only(algo_name, rows), **config.algo_overrides}
+    return make_algorithm(algo_name, env.spec, overrides, seed=seed)
+
+
+def dagger(algo, env, config: ImitationConfig, seed: int, log=None) -> dict[str, Any]:
+    """Fit `algo.actor` to the scripted controller on `env` (auto-resetting): `config.rounds`
+    DAgger rounds (round 0 driven by the scripted controller, the later ones by the actor), each
+    refitting on every row so far. Returns the loss after each round's fit and, on round 0's rows,
+    the untrained actor's loss and the zero action's (the scales to read the fitted loss against)."""
+    actor, expert = algo.actor, ScriptedController.for_env(env)
+    optim = torch.optim.Adam(actor.parameters(), lr=config.lr)
+    generator = torch.Generator().manual_seed(seed)
+    obs_all, label_all, losses = [], [], []
+    result = env.reset(seed=seed)
+    for round_index in range(config.rounds):
+        obs, labels, result = _collect(env, expert, actor if round_index > 0 else None, result, config.steps_per_round)
+        obs_all.append(obs)
+        label_all.append(labels)
+        if round_index == 0:
+            with torch.no_grad():
+                untrained_loss = float(imitation_loss(actor, obs, labels, env.n_agents))
+            zero_action_loss = float(labels.pow(2).mean())
+        loss = _fit(actor, optim, torch.cat(obs_all), torch.cat(label_all), env.n_agents, config.epochs,
+                    config.batch_size, generator)
+        losses.append(loss)
+        if log is not None:
+            scale = f" (untrained {untrained_loss:.4f}, zero action {zero_action_loss:.4f})" if round_index == 0 else ""
+            log(f"{algo.name} seed {seed} round {round_index}: {sum(len(o) for o in obs_all)} rows, "
+                f"loss {loss:.5f}{scale}")
+    return {"losses": losses, "untrained_loss": untrained_loss, "zero_action_loss": zero_action_loss}
+
+
 def imitate(algo_name: str, seed: int, config: ImitationConfig | None = None, log=None,
             scripted: dict[str, float] | None = None) -> dict[str, Any]:
-    """Fit `algo_name`'s actor (built with its default configuration and `seed`, and the tracking
-    task's settings that `samarl train` applies, `TRACKING_ALGO_DEFAULTS`: gamma 0.99) to the scripted
-    controller and evaluate both on the same worlds. Returns the loss after each round's fit, the
-    loss of the untrained actor and of the zero action on round 0's rows (the scales to read the
-    fitted loss against) and both policies' SPEC §10 metrics (means over the evaluation episodes).
-    `scripted`: the scripted controller's metrics on these worlds, if already measured (they depend
-    on the preset, the seed and the number of episodes only)."""
+    """Fit `algo_name`'s actor (`build_imitator`) to the scripted controller (`dagger`), optionally
+    fine-tune it (`finetune`), and evaluate it and the scripted controller on the same worlds.
+    Returns `dagger`'s losses and the policies' SPEC §10 metrics (means over the evaluation
+    episodes). `scripted`: the scripted controller's metrics on these worlds, if already measured
+    (they depend on the preset, the seed and the number of episodes only)."""
     c = config or ImitationConfig()
     if algo_name not in ALGORITHMS:
         raise ValueError(f"unknown algorithm {algo_name!r}; choose one of {sorted(ALGORITHMS)}")
     env = samarl.make_env(c.preset, num_envs=c.num_envs, seed=seed, autoreset=True, overrides=c.overrides)
-    check_finetune(algo_name, c)
-    rows = c.critic_warmup_steps + c.finetune_steps
-    config = {**TRACKING_ALGO_DEFAULTS, **actor_only(algo_name, max(1, rows)), **c.algo_overrides}
-    algo = make_algorithm(algo_name, env.spec, config, seed=seed)
-    actor = algo.actor
-    expert = ScriptedController.for_env(env)
-    optim = torch.optim.Adam(actor.parameters(), lr=c.lr)
-    generator = torch.Generator().manual_seed(seed)
-    obs_all, label_all, losses = [], [], []
-    result = env.reset(seed=seed)
-    for round_index in range(c.rounds):
-        obs, labels, result = _collect(env, expert, actor if round_index > 0 else None, result, c.steps_per_round)
-        obs_all.append(obs)
-        label_all.append(labels)
-        if round_index == 0:  # the scales the fitted loss compares with, on the scripted controller's rows
-            with torch.no_grad():
-                untrained_loss = float(imitation_loss(actor, obs, labels, env.n_agents))
-            zero_action_loss = float(labels.pow(2).mean())
-        loss = _fit(actor, optim, torch.cat(obs_all), torch.cat(label_all), env.n_agents, c.epochs, c.batch_size,
-                    generator)
-        losses.append(loss)
-        if log is not None:
-            scale = f" (untrained {untrained_loss:.4f}, zero action {zero_action_loss:.4f})" if round_index == 0 else ""
-            log(f"{algo_name} seed {seed} round {round_index}: {sum(len(o) for o in obs_all)} rows, "
-                f"loss {loss:.5f}{scale}")
+    algo = build_imitator(algo_name, env, c, seed)
+    fitted = dagger(algo, env, c, seed, log)
     eval_seed = final_eval_seed(seed)
     eval_env = samarl.make_env(c.preset, num_envs=c.episodes, seed=eval_seed, overrides=c.overrides)
     imitated = _metrics(eval_env, lambda obs: algo.act(obs, None, deterministic=True), eval_seed)
     if scripted is None:
         scripted = _metrics(eval_env, ScriptedController.for_env(eval_env), eval_seed)
-    out = {"algo": algo_name, "seed": seed, "eval_seed": eval_seed, "losses": losses,
-           "untrained_loss": untrained_loss, "zero_action_loss": zero_action_loss,
-           "imitation": imitated, "scripted": scripted}
+    out = {"algo": algo_name, "seed": seed, "eval_seed": eval_seed, **fitted, "imitation": imitated, "scripted": scripted}
     if c.finetunes:
         finetune(algo, env, c, seed, log)
         out["finetuned"] = _metrics(eval_env, lambda obs: algo.act(obs, None, deterministic=True), eval_seed)
