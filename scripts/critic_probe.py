@@ -63,21 +63,18 @@ def probe(algo, expert, num_envs: int, generator: torch.Generator, cuts: list[in
         scripted = expert(obs)
         n = scripted.shape[1]
 
-        def q(actions: torch.Tensor) -> torch.Tensor:
-            return algo.q_values(algo.critic, state, joint_actions(actions))[0]  # [PAIRS, N], member 1
-
-        q_scripted = q(scripted)
+        q_scripted = algo.q_values(algo.critic, state, joint_actions(scripted))[0]  # [PAIRS, N], member 1
         out = {"Q mean": float(q_scripted.mean()), "discounted return mean": float(returns[idx].mean()),
                "|actor - scripted|": float((actor_action(algo.actor, obs).clamp(-1, 1) - scripted).norm(dim=-1).mean())}
         others = {"buffer action": taken, "random": torch.rand(scripted.shape, generator=generator) * 2 - 1,
                   "zero": torch.zeros_like(scripted), "opposite": -scripted}
+        own = torch.eye(n, dtype=torch.bool).view(n, 1, n, 1)  # variant i changes agent i's action only
         for name, other in others.items():
-            wins = []
-            for i in range(n):
-                actions = scripted.clone()
-                actions[:, i] = other[:, i]
-                wins.append((q_scripted[:, i] > q(actions)[:, i]).float().mean())
-            out[f"P[scripted > {name}]"] = float(torch.stack(wins).mean())
+            # All N variants in one critic pass: [N, PAIRS, N, A] joint actions, agent i's Q of variant i.
+            variants = torch.where(own, other.unsqueeze(0), scripted.unsqueeze(0)).flatten(0, 1)
+            q_other = algo.q_values(algo.critic, state.repeat(n, 1), joint_actions(variants))[0].view(n, PAIRS, n)
+            q_own = q_other.diagonal(dim1=0, dim2=2)  # [PAIRS, N]: agent i in variant i
+            out[f"P[scripted > {name}]"] = float((q_scripted > q_own).float().mean())
     return out
 
 

@@ -75,17 +75,21 @@ def actor_action(actor: nn.Module, obs: torch.Tensor) -> torch.Tensor:
     raise TypeError(f"no deterministic action known for an actor of type {type(actor).__name__}")
 
 
+def _has_replay(algo_name: str) -> bool:
+    """Whether the algorithm learns from a replay buffer (its configuration has `buffer_size`)."""
+    return "buffer_size" in algorithm_class(algo_name).config_class.model_fields
+
+
 def actor_only(algo_name: str, buffer_rows: int = 1) -> dict[str, Any]:
     """Configuration overrides for an algorithm built for its actor: a replay buffer of
     `buffer_rows` rows where the algorithm has one (one when it is not used; the default 10^6 rows
     would allocate gigabytes). Nothing else differs from the algorithm's default configuration."""
-    fields = algorithm_class(algo_name).config_class.model_fields
-    return {"buffer_size": buffer_rows} if "buffer_size" in fields else {}
+    return {"buffer_size": buffer_rows} if _has_replay(algo_name) else {}
 
 
 def check_finetune(algo_name: str, config: "ImitationConfig") -> None:
     """Fine-tuning needs a replay buffer for both phases: refused for the on-policy algorithms."""
-    if config.finetunes and "buffer_size" not in algorithm_class(algo_name).config_class.model_fields:
+    if config.finetunes and not _has_replay(algo_name):
         raise ValueError(f"imitation: fine-tuning runs the off-policy algorithms only, not {algo_name!r}")
 
 
@@ -252,8 +256,7 @@ def imitate(algo_name: str, seed: int, config: ImitationConfig | None = None, lo
     episodes). `scripted`: the scripted controller's metrics on these worlds, if already measured
     (they depend on the preset, the seed and the number of episodes only)."""
     c = config or ImitationConfig()
-    if algo_name not in ALGORITHMS:
-        raise ValueError(f"unknown algorithm {algo_name!r}; choose one of {sorted(ALGORITHMS)}")
+    check_finetune(algo_name, c)  # an unknown name fails here, with the allowed ones (`algorithm_class`)
     env = samarl.make_env(c.preset, num_envs=c.num_envs, seed=seed, autoreset=True, overrides=c.overrides)
     algo = build_imitator(algo_name, env, c, seed)
     fitted = dagger(algo, env, c, seed, log)
