@@ -11,11 +11,13 @@ scripted action above the random, zero and opposite ones in most pairs; about ha
 not tell them apart. Also printed: the mean Q beside the mean discounted return of the same
 transitions (gamma 0.99, the tracking task's setting that `samarl train` applies too; summed
 forward inside the buffer's episodes, which are cut where a phase's steps end, so the sums are
-short for the transitions just before), and how far the actor's action is from the scripted one.
+short for the transitions just before; not computed with `n_step` > 1, whose rows hold n-step
+sums), and how far the actor's action is from the scripted one.
 
     python scripts/critic_probe.py                                    # seed 0: 8,000 critic steps, then 4,000 full steps
     python scripts/critic_probe.py --critic-warmup-steps 32000
     python scripts/critic_probe.py --algo-set exploration_noise=0.3   # actions that vary more per state
+    python scripts/critic_probe.py --algo-set n_step=10               # 10-step returns in the critic's targets
 
 MATD3 only (its critic is one function of state and joint action); about 4 min on one core.
 """
@@ -57,6 +59,8 @@ def probe(algo, expert, num_envs: int, generator: torch.Generator, cuts: list[in
     for cut in cuts:
         done[cut // num_envs - 1] = True
     returns = discounted_returns(reward, done.unsqueeze(-1), algo.config.gamma).reshape(size, -1)
+    if algo.config.n_step > 1:  # the rows hold n-step sums, not the one-step rewards summed here
+        returns = torch.full_like(returns, float("nan"))
     idx = torch.randint(size, (PAIRS,), generator=generator)
     obs, state, taken = buf.storage["obs"][idx], buf.storage["state"][idx], buf.storage["actions"][idx]
     with torch.no_grad():
@@ -83,16 +87,20 @@ def main() -> None:
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--critic-warmup-steps", type=int, default=8_000)
     parser.add_argument("--finetune-steps", type=int, default=4_000)
+    parser.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                        help="scenario override for the worlds, e.g. episode.dt_s=5 (repeatable)")
     parser.add_argument("--algo-set", action="append", default=[], metavar="KEY=VALUE",
                         help="MATD3 configuration override, e.g. exploration_noise=0.5 (repeatable)")
     args = parser.parse_args()
     torch.set_num_threads(1)
     try:
         config = ImitationConfig(critic_warmup_steps=args.critic_warmup_steps, finetune_steps=args.finetune_steps,
+                                 overrides=dict(parse_cli_override(text) for text in args.set),
                                  algo_overrides=dict(parse_cli_override(text) for text in args.algo_set))
         if config.critic_warmup_steps + config.finetune_steps > 1_000_000:
             parser.error("the probe reads the replay buffer unwrapped: at most 1,000,000 steps in all")
-        env = samarl.make_env(config.preset, num_envs=config.num_envs, seed=args.seed, autoreset=True)
+        env = samarl.make_env(config.preset, num_envs=config.num_envs, seed=args.seed, autoreset=True,
+                              overrides=config.overrides)
         algo = build_imitator("matd3", env, config, args.seed)
     except ValueError as error:  # ConfigError included
         parser.error(str(error))
@@ -100,7 +108,7 @@ def main() -> None:
     expert = ScriptedController.for_env(env)
     probe_generator = torch.Generator().manual_seed(1)
     print(f"MATD3, 4v2-calm, seed {args.seed}, {PAIRS} transitions from the replay buffer per probe"
-          + (f", {', '.join(args.algo_set)}" if args.algo_set else ""))
+          + "".join(f", {text}" for text in args.set + args.algo_set))
     cuts: list[int] = []
     for phase, steps in (("critic only", args.critic_warmup_steps), ("then all", args.finetune_steps)):
         if steps == 0:

@@ -157,6 +157,23 @@ def test_state_dict_resumes_episodes_exactly():
     assert all(torch.equal(x, y) for x, y in zip(first, second))
 
 
+def test_a_state_loaded_twice_continues_the_same_way_twice():
+    # Rollouts from one saved state (samarl.experiments.action_gap): stepping after a load must not
+    # change the saved tensors, or the second load would start from where the first rollout ended.
+    env = samarl.make_env("4v2-calm", num_envs=2, seed=3)
+    env.reset()
+    for _ in range(3):
+        env.step(torch.full((2, 4, 3), 0.2))
+    saved = env.state_dict()
+    runs = []
+    for _ in range(2):
+        env.load_state_dict(saved)
+        runs.append([env.step(torch.full((2, 4, 3), -0.4)) for _ in range(5)])
+    for a, b in zip(*runs):
+        assert torch.equal(a.obs, b.obs) and torch.equal(a.reward, b.reward)
+    assert int(saved["step_count"][0]) == 3
+
+
 def test_a_world_without_obstacles_steps():
     env = samarl.make_env("4v2-calm", num_envs=2, seed=6, world={"obstacles": {"count_min": 0, "count_max": 0}})
     r = env.reset()

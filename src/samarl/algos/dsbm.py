@@ -69,6 +69,9 @@ class DSBMConfig(MAACConfig):
     # 3. early-phase reward reshaping
     shaping_weight: float = Field(1.0, ge=0.0, description="lambda_0, the shaping weight at the start")
     shaping_steps: int = Field(50_000, ge=0, description="T: env steps over which lambda falls linearly to 0")
+    # The resampler and the shaping keep a table row per buffer row, filled as a step is recorded;
+    # n-step rows reach the buffer n-1 steps later and span several potentials: not written.
+    n_step: int = Field(1, ge=1, le=1, description="one-step targets only (n-step returns are not built for DSBM)")
 
 
 # ---------------------------------------------------------------------------- 1. dynamic-switching attention

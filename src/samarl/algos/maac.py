@@ -162,8 +162,7 @@ class MAAC(OffPolicyAlgorithm):
         a'_j ~ pi'(. | o'_j), target critic and target policy (Iqbal & Sha 2019, §3.3). [B, N]"""
         next_actions, next_log_prob = self.policy(self.actor_target, batch.next_obs)  # [B, N, A], [B, N]
         q_next = self.critic_target(batch.next_obs, next_actions, batch.next_topology)  # [B, N]
-        not_terminal = (~batch.terminated).float()[:, None]  # [B, 1]
-        return batch.reward + self.config.gamma * not_terminal * (q_next - self.config.alpha * next_log_prob)
+        return batch.reward + self.bootstrap_discount(batch) * (q_next - self.config.alpha * next_log_prob)
 
     def td_errors(self, batch: TransitionBatch) -> tuple[torch.Tensor, torch.Tensor]:
         """delta_i = Q_i(o, a) - y_i on the buffer's actions. Returns (delta [B, N], Q [B, N])."""

@@ -106,8 +106,7 @@ class MADDPG(OffPolicyAlgorithm):
         Returns [B, N]."""
         next_joint = joint_actions(self.target_actions(batch.next_obs))  # [B, N, N*A]
         q_next = self.reduce_target_q(self.q_values(self.critic_target, batch.next_state, next_joint))  # [B, N]
-        not_terminal = (~batch.terminated).float()[:, None]  # [B, 1]
-        return batch.reward + self.config.gamma * not_terminal * q_next
+        return batch.reward + self.bootstrap_discount(batch) * q_next
 
     def critic_loss(self, batch: TransitionBatch) -> tuple[torch.Tensor, torch.Tensor]:
         """L(theta_i) = E[(Q_i(x, a_1, ..., a_N) - y_i)^2]             (Lowe et al. 2017, §4.1),

@@ -102,8 +102,7 @@ class MASAC(OffPolicyAlgorithm):
         next_actions, next_log_prob = self.policy(batch.next_obs)  # [B, N, A], [B, N]
         q_next = self.q_values(self.critic_target, batch.next_state, joint_actions(next_actions)).min(dim=0).values
         soft_value = q_next - self.temperature.alpha * next_log_prob  # [B, N]
-        not_terminal = (~batch.terminated).float()[:, None]  # [B, 1]
-        return batch.reward + self.config.gamma * not_terminal * soft_value
+        return batch.reward + self.bootstrap_discount(batch) * soft_value
 
     def critic_loss(self, batch: TransitionBatch) -> tuple[torch.Tensor, torch.Tensor]:
         """J_Q = sum_k E[ 1/2 (Q_k(x, a) - y_i)^2 ]  (Haarnoja et al. 2018b, §4.2); written as

@@ -327,9 +327,8 @@ class SAMARL(OffPolicyAlgorithm):
         if self.sac:
             entropy_bonus = -self.alpha() * next_log_prob
             v_scene, v_general = v_scene + entropy_bonus, v_general + entropy_bonus
-        not_terminal = (~batch.terminated).float()[:, None]  # [B, 1]
-        gamma = self.config.gamma
-        return batch.reward_scene + gamma * not_terminal * v_scene, batch.reward_general + gamma * not_terminal * v_general
+        discount = self.bootstrap_discount(batch)  # [B, 1]
+        return batch.reward_scene + discount * v_scene, batch.reward_general + discount * v_general
 
     def critic_loss(self, batch: TransitionBatch) -> tuple[torch.Tensor, dict[str, float]]:
         """Steps 1-3 trained together:

@@ -398,11 +398,13 @@ class TrackingEnv:
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
         self.generator.set_state(state["generator"])
+        # Copies, not views: the step updates some of these in place, and a state loaded twice
+        # (rollouts from one saved state, samarl.experiments.action_gap) must give the same worlds.
         for name in self._TENSOR_STATES + self._TENSORS:
-            setattr(self, name, state[name].to(self.device))
-        self.metrics.state = state["metrics"].to(self.device)
+            setattr(self, name, state[name].to(self.device).clone())
+        self.metrics.state = state["metrics"].to(self.device).clone()
         if state["network"] is not None:
-            self.network.state = state["network"].to(self.device)
+            self.network.state = state["network"].to(self.device).clone()
         self._update_obstacle_view()
         self._initialised = True
 

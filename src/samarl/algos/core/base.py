@@ -1,8 +1,10 @@
 """What every algorithm class has in common: construction from (spec, config, device, seed),
 its own random generator, an update counter, and checkpointing by attribute name.
 
-`OffPolicyAlgorithm` adds the replay buffer: `record` stores transitions, `ready` says when
-there is a batch to learn from, `sample` draws one with the algorithm's generator.
+`OffPolicyAlgorithm` adds the replay buffer: `record` stores transitions (n-step ones with
+`n_step` > 1, through `NStepWindow`), `ready` says when there is a batch to learn from, `sample`
+draws one with the algorithm's generator, `bootstrap_discount` is the factor of the target's
+bootstrapped value.
 
 A subclass lists in `checkpointed` the attributes (modules, optimisers, normalisers: anything
 with state_dict / load_state_dict) that a checkpoint must hold; `state_dict` adds the
@@ -19,7 +21,7 @@ import torch
 from torch import nn
 
 from samarl.algos.core.config import OffPolicyConfig
-from samarl.algos.core.replay import ReplayBuffer, TransitionBatch
+from samarl.algos.core.replay import NStepWindow, ReplayBuffer, TransitionBatch, transition_fields
 from samarl.algos.core.seeding import derive_seed, make_generator
 from samarl.configbase import StrictModel
 from samarl.env.spec import EnvSpec, StepResult, usable_device
@@ -56,6 +58,10 @@ class AlgorithmBase:
         self.generator.set_state(state["generator"])
         self.updates = int(state["updates"])
 
+    def restart_episodes(self) -> None:
+        """The worlds were reset outside an episode end (a new run on this algorithm): forget
+        whatever spans steps (the n-step window). Nothing to forget here."""
+
 
 class OffPolicyAlgorithm(AlgorithmBase):
     config: OffPolicyConfig
@@ -63,9 +69,24 @@ class OffPolicyAlgorithm(AlgorithmBase):
     def __init__(self, spec: EnvSpec, config: OffPolicyConfig, *, device: torch.device | str = "cpu", seed: int = 0) -> None:
         super().__init__(spec, config, device=device, seed=seed)
         self.buffer = ReplayBuffer(spec, config.buffer_size, self.device)
+        self.window = NStepWindow(config.n_step, config.gamma) if config.n_step > 1 else None
 
     def record(self, before: StepResult, actions: torch.Tensor, after: StepResult) -> None:
-        self.buffer.add(before, actions, after)
+        if self.window is None:
+            self.buffer.add(before, actions, after)
+            return
+        fields = self.window.push(transition_fields(before, actions, after))
+        if fields is not None:
+            self.buffer.add_fields(fields)
+
+    def restart_episodes(self) -> None:
+        if self.window is not None:
+            self.window.clear()
+
+    def bootstrap_discount(self, batch: TransitionBatch) -> torch.Tensor:
+        """gamma^m (1 - terminated) [b, 1], m = the rewards a row sums (1 unless n-step): the factor
+        of the bootstrapped value in every off-policy target, y = r + gamma^m (1 - d) V(s')."""
+        return (self.config.gamma ** batch.steps.to(torch.float32) * (~batch.terminated).float())[:, None]
 
     def ready(self) -> bool:
         return len(self.buffer) >= self.config.batch_size
@@ -74,11 +95,16 @@ class OffPolicyAlgorithm(AlgorithmBase):
         return self.buffer.sample(self.config.batch_size, self.generator)
 
     def state_dict(self) -> dict[str, Any]:
-        return {**super().state_dict(), "replay": self.buffer.state_dict()}
+        out = {**super().state_dict(), "replay": self.buffer.state_dict()}
+        if self.window is not None:
+            out["n_step_window"] = self.window.state_dict()
+        return out
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
         super().load_state_dict(state)
         self.buffer.load_state_dict(state["replay"])
+        if self.window is not None:
+            self.window.load_state_dict(state["n_step_window"], self.device)
 
 
 def optimizer_step(

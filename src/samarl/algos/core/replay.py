@@ -22,10 +22,16 @@ joint action). Storage is circular: row `(ptr + k) % capacity`; the oldest rows 
 | reception        | [N]        | bool    | before.reception                                         |
 | next_topology    | [N, N]     | bool    | after.topology; before.topology where the episode ended  |
 | next_reception   | [N]        | bool    | after.reception; before.reception where it ended         |
+| steps            | []         | int64   | how many rewards `reward` sums (1; up to n with `NStepWindow`) |
 
 At an episode end the environment has already reset, so `after.topology` belongs to the next
 episode; the environment gives no final topology, and the graph of the step before is the
 closest one to the final state (the graph changes slowly), so that one is stored.
+
+With n-step returns (`NStepWindow`, `n_step` in the off-policy configuration) a row sums the
+rewards of up to n steps, r_t + gamma r_{t+1} + ... + gamma^{m-1} r_{t+m-1}, m = `steps` (fewer than n
+where the episode ended sooner), and its next_* fields are those of step t+m-1: the critic's target
+bootstraps with gamma^m (`OffPolicyAlgorithm.bootstrap_discount`).
 
 Sampling is uniform by default; `sample(..., weights=w)` draws rows with probability
 proportional to w [len(buffer)] (DSBM's dynamic-switching resampling, prioritised replay), and
@@ -61,6 +67,7 @@ class TransitionBatch:
     reception: torch.Tensor
     next_topology: torch.Tensor
     next_reception: torch.Tensor
+    steps: torch.Tensor
     index: torch.Tensor  # [b] long, the buffer rows drawn
 
 
@@ -83,6 +90,7 @@ def _layout(spec: EnvSpec) -> dict[str, tuple[tuple[int, ...], torch.dtype]]:
         "reception": ((n,), b),
         "next_topology": ((n, n), b),
         "next_reception": ((n,), b),
+        "steps": ((), torch.long),
     }
 
 
@@ -110,7 +118,73 @@ def transition_fields(before: StepResult, actions: torch.Tensor, after: StepResu
         "reception": before.reception,
         "next_topology": torch.where(done[:, None, None], before.topology, after.topology),
         "next_reception": torch.where(done[:, None], before.reception, after.reception),
+        "steps": torch.ones_like(done, dtype=torch.long),
     }
+
+
+# Fields of the step the n-step transition starts with, and of the step it ends with.
+_FIRST = ("obs", "state", "actions", "scene", "topology", "reception")
+_LAST = ("next_obs", "next_state", "terminated", "truncated", "next_topology", "next_reception")
+_REWARDS = ("reward", "reward_scene", "reward_general")
+
+
+class NStepWindow:
+    """n-step transitions (Sutton 1988; Mnih et al. 2016; Hessel et al. 2018 "Rainbow") from the
+    one-step fields of the batched steps, as they come.
+
+    `push(fields)` takes one batched step's fields (`transition_fields`, each [B, ...]) and, once
+    n steps are held, returns the n-step rows that start with the oldest one:
+
+        reward = sum_{k<m} gamma^k r_{t+k},   next_* = those of step t+m-1,   steps = m,
+
+    m = n, or fewer where the world's episode ended inside the window (done at step t+m-1): the
+    steps after it belong to the next episode and are not summed. Every row is emitted n-1 steps
+    after it was taken; the last n-1 steps before a `clear` (fresh episodes) are dropped.
+
+    The returns are not corrected for the policy that took the actions (no importance weights),
+    as in Rainbow and D4PG: a bias that grows with n and with how far the buffer's policy is from
+    the current one. The loop is over the n steps of the window, not over worlds or agents."""
+
+    def __init__(self, n: int, gamma: float) -> None:
+        if n < 2:
+            raise ValueError(f"n={n}: an n-step window needs n >= 2 (n = 1 is the one-step transition)")
+        self.n, self.gamma = n, gamma
+        self.window: list[dict[str, torch.Tensor]] = []
+
+    def clear(self) -> None:
+        self.window = []
+
+    def push(self, fields: dict[str, torch.Tensor]) -> dict[str, torch.Tensor] | None:
+        self.window.append(fields)
+        if len(self.window) < self.n:
+            return None
+        first = self.window[0]
+        out = {name: first[name] for name in _FIRST}
+        out.update({name: torch.zeros_like(first[name]) for name in _REWARDS})
+        out.update({name: first[name] for name in _LAST})  # replaced below, step 0 first
+        steps = torch.zeros_like(first["terminated"], dtype=torch.long)  # [B]
+        running = torch.ones_like(first["terminated"])  # [B]: the episode of step t goes on
+        discount = 1.0
+        for step in self.window:
+            for name in _REWARDS:
+                out[name] += discount * step[name] * running[:, None]
+            for name in _LAST:
+                shape = (-1,) + (1,) * (step[name].dim() - 1)
+                out[name] = torch.where(running.view(shape), step[name], out[name])
+            steps += running
+            running = running & ~(step["terminated"] | step["truncated"])
+            discount *= self.gamma
+        out["steps"] = steps
+        self.window.pop(0)
+        return out
+
+    def state_dict(self) -> dict[str, Any]:
+        return {"n": self.n, "window": [{k: v.cpu() for k, v in f.items()} for f in self.window]}
+
+    def load_state_dict(self, state: dict[str, Any], device: torch.device) -> None:
+        if state["n"] != self.n:
+            raise ValueError(f"checkpoint n-step window n={state['n']} != this window's n={self.n}")
+        self.window = [{k: v.to(device) for k, v in f.items()} for f in state["window"]]
 
 
 class ReplayBuffer:
@@ -181,6 +255,10 @@ class ReplayBuffer:
         if state["capacity"] != self.capacity:
             raise ValueError(f"checkpoint buffer capacity {state['capacity']} != this buffer's {self.capacity}")
         for name, t in self.storage.items():
+            if name == "steps" and name not in state["storage"]:
+                # A checkpoint written before n-step returns existed: every row is one step.
+                t.fill_(1)
+                continue
             saved = state["storage"][name]
             if tuple(saved.shape[1:]) != tuple(t.shape[1:]):
                 raise ValueError(f"replay field {name}: checkpoint rows {tuple(saved.shape[1:])}, buffer {tuple(t.shape[1:])}")

@@ -297,6 +297,7 @@ class Trainer:
         cfg = self.config
         if self.current is None:
             self.current = self.env.reset(seed=derive_seed(cfg.seed, 3))
+            self.algo.restart_episodes()
         bar = tqdm(total=cfg.total_env_steps, initial=self.env_steps, unit="step", disable=not cfg.progress, dynamic_ncols=True)
         start_steps, start_time = self.env_steps, time.perf_counter()
         iteration = 0
@@ -401,6 +402,7 @@ class Trainer:
         else:
             # No environment state: start fresh episodes (the continuation is then not exact).
             trainer.current = env.reset(seed=derive_seed(config.seed, 4, trainer.env_steps))
+            algo.restart_episodes()
             trainer.tracker = EpisodeTracker(env.num_envs, env.spec.n_agents, torch.device("cpu"))
         set_global_rng_state(payload["rng"]["global"])
         for name in ("episodes.jsonl", "eval.jsonl"):
