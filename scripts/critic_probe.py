@@ -18,6 +18,12 @@ sums), and how far the actor's action is from the scripted one.
     python scripts/critic_probe.py --critic-warmup-steps 32000
     python scripts/critic_probe.py --algo-set exploration_noise=0.3   # actions that vary more per state
     python scripts/critic_probe.py --algo-set n_step=10               # 10-step returns in the critic's targets
+    python scripts/critic_probe.py --critic-warmup-steps 32000 --fit-returns 30   # and a critic fitted to returns
+
+With `--fit-returns EPOCHS`, a fresh critic of the same architecture is also regressed, after the
+critic phase, on the Monte-Carlo returns of the buffer's rows that have 300 steps of their episode
+after them (or whose episode terminated), and asked the same question: what this architecture can
+rank when its target is the return itself rather than a bootstrapped one.
 
 MATD3 only (its critic is one function of state and joint action); about 4 min on one core.
 """
@@ -27,14 +33,18 @@ from __future__ import annotations
 import argparse
 
 import torch
+from torch import nn
 
 import samarl
-from samarl.algos.core.agents import joint_actions
+from samarl.algos.core.agents import append_agent_id, centralised_critic_input, joint_actions
+from samarl.algos.core.networks import EnsembleMLP
+from samarl.algos.core.seeding import seeded_init
 from samarl.env.config import parse_cli_override
 from samarl.env.scripted import ScriptedController
 from samarl.experiments.imitation import ImitationConfig, actor_action, build_imitator, dagger, finetune
 
 PAIRS = 2_048
+RETURN_HORIZON = 300  # gamma^300 = 0.05 of a complete row's return is missing at 0.99
 
 
 def discounted_returns(reward: torch.Tensor, done: torch.Tensor, gamma: float) -> torch.Tensor:
@@ -48,38 +58,143 @@ def discounted_returns(reward: torch.Tensor, done: torch.Tensor, gamma: float) -
     return out
 
 
-def probe(algo, expert, num_envs: int, generator: torch.Generator, cuts: list[int]) -> dict[str, float]:
-    """`cuts`: buffer sizes at which a phase ended; each phase's trainer reset the worlds, so an
-    episode ends there too."""
+def buffer_returns(algo, num_envs: int, cuts: list[int], horizon: int) -> tuple[torch.Tensor, torch.Tensor]:
+    """Every row's discounted return [size, N] and whether it is complete [size]: its episode
+    terminated, or at least `horizon` steps of it follow the row (gamma^horizon of the tail is
+    missing then). `cuts`: buffer sizes at which a phase ended; each phase's trainer reset the
+    worlds, so an episode ends there too (cut short, as a truncation is)."""
     buf = algo.buffer
     size = buf.size
     # Rows are stored a batched step at a time: row r is world r % B of step r // B (no wrap here).
     reward = buf.storage["reward"][:size].view(-1, num_envs, algo.spec.n_agents)
-    done = (buf.storage["terminated"][:size] | buf.storage["truncated"][:size]).view(-1, num_envs).clone()
+    terminated = buf.storage["terminated"][:size].view(-1, num_envs)
+    done = (terminated | buf.storage["truncated"][:size].view(-1, num_envs)).clone()
     for cut in cuts:
         done[cut // num_envs - 1] = True
     returns = discounted_returns(reward, done.unsqueeze(-1), algo.config.gamma).reshape(size, -1)
+    follow = torch.zeros_like(terminated, dtype=torch.long)  # [T, B]: steps of the episode from this row on
+    ends_terminated = torch.zeros_like(terminated)
+    for t in range(done.shape[0] - 1, -1, -1):
+        last = done[t] | (t == done.shape[0] - 1)
+        follow[t] = torch.where(last, 1, follow[min(t + 1, done.shape[0] - 1)] + 1)
+        ends_terminated[t] = torch.where(last, terminated[t], ends_terminated[min(t + 1, done.shape[0] - 1)])
+    complete = (ends_terminated | (follow >= horizon)).reshape(size)
     if algo.config.n_step > 1:  # the rows hold n-step sums, not the one-step rewards summed here
-        returns = torch.full_like(returns, float("nan"))
-    idx = torch.randint(size, (PAIRS,), generator=generator)
-    obs, state, taken = buf.storage["obs"][idx], buf.storage["state"][idx], buf.storage["actions"][idx]
+        returns, complete = torch.full_like(returns, float("nan")), torch.zeros_like(complete)
+    return returns, complete
+
+
+def rank(q, expert, obs, state, taken, generator: torch.Generator) -> dict[str, float]:
+    """Whether the critic `q(state [b, S], joint [b, N, N*A]) -> [b, N]` values agent i's scripted
+    action above other ones, the others scripted."""
     with torch.no_grad():
         scripted = expert(obs)
         n = scripted.shape[1]
-
-        q_scripted = algo.q_values(algo.critic, state, joint_actions(scripted))[0]  # [PAIRS, N], member 1
-        out = {"Q mean": float(q_scripted.mean()), "discounted return mean": float(returns[idx].mean()),
-               "|actor - scripted|": float((actor_action(algo.actor, obs).clamp(-1, 1) - scripted).norm(dim=-1).mean())}
+        pairs = obs.shape[0]
+        q_scripted = q(state, joint_actions(scripted))  # [pairs, N]
+        out = {"Q mean": float(q_scripted.mean())}
         others = {"buffer action": taken, "random": torch.rand(scripted.shape, generator=generator) * 2 - 1,
                   "zero": torch.zeros_like(scripted), "opposite": -scripted}
         own = torch.eye(n, dtype=torch.bool).view(n, 1, n, 1)  # variant i changes agent i's action only
         for name, other in others.items():
-            # All N variants in one critic pass: [N, PAIRS, N, A] joint actions, agent i's Q of variant i.
+            # All N variants in one critic pass: [N, pairs, N, A] joint actions, agent i's Q of variant i.
             variants = torch.where(own, other.unsqueeze(0), scripted.unsqueeze(0)).flatten(0, 1)
-            q_other = algo.q_values(algo.critic, state.repeat(n, 1), joint_actions(variants))[0].view(n, PAIRS, n)
-            q_own = q_other.diagonal(dim1=0, dim2=2)  # [PAIRS, N]: agent i in variant i
+            q_other = q(state.repeat(n, 1), joint_actions(variants)).view(n, pairs, n)
+            q_own = q_other.diagonal(dim1=0, dim2=2)  # [pairs, N]: agent i in variant i
             out[f"P[scripted > {name}]"] = float((q_scripted > q_own).float().mean())
     return out
+
+
+def probe(algo, expert, num_envs: int, generator: torch.Generator, cuts: list[int]) -> dict[str, float]:
+    """The algorithm's own critic, asked about PAIRS rows of its buffer."""
+    returns, _ = buffer_returns(algo, num_envs, cuts, horizon=1)
+    buf = algo.buffer
+    idx = torch.randint(buf.size, (PAIRS,), generator=generator)
+    obs, state, taken = buf.storage["obs"][idx], buf.storage["state"][idx], buf.storage["actions"][idx]
+    figures = rank(lambda x, joint: algo.q_values(algo.critic, x, joint)[0], expert, obs, state, taken, generator)
+    with torch.no_grad():
+        off = (actor_action(algo.actor, obs).clamp(-1, 1) - expert(obs)).norm(dim=-1).mean()
+    return {"Q mean": figures.pop("Q mean"), "discounted return mean": float(returns[idx].mean()),
+            "|actor - scripted|": float(off), **figures}
+
+
+class AdvantageCritic(nn.Module):
+    """Q_i(s, a) = V_i(s) + A_i(s, a) - A_i(s, mu(s)): the state's value and the action's advantage
+    in two networks, the advantage zero at the policy's action (dueling networks, Wang et al. 2016;
+    advantage updating, Baird 1994, and its continuous-time form, Tallec, Blier and Ollivier 2019).
+    Each network is as wide as MATD3's critic; inputs as its critic's, V without the actions."""
+
+    def __init__(self, spec, hidden) -> None:
+        super().__init__()
+        n, s, a = spec.n_agents, spec.state_dim, spec.act_dim
+        self.value = EnsembleMLP(1, s + n, 1, hidden)
+        self.advantage = EnsembleMLP(1, s + n * a + n, 1, hidden)
+
+    def v(self, state: torch.Tensor, n: int) -> torch.Tensor:
+        return self.value.forward_shared(append_agent_id(state[:, None, :].expand(-1, n, -1)))[0].squeeze(-1)
+
+    def a(self, state: torch.Tensor, joint: torch.Tensor) -> torch.Tensor:
+        return self.advantage.forward_shared(centralised_critic_input(state, joint))[0].squeeze(-1)
+
+    def forward(self, state: torch.Tensor, joint: torch.Tensor, reference: torch.Tensor) -> torch.Tensor:
+        """state [b, S], joint and reference (the policy's joint action) [b, N, N*A] -> Q [b, N]."""
+        return self.v(state, joint.shape[1]) + self.a(state, joint) - self.a(state, reference)
+
+
+def fit_to_returns(algo, fresh, expert, num_envs: int, cuts: list[int], epochs: int,
+                   generator: torch.Generator, form: str = "plain", horizon: int = RETURN_HORIZON) -> dict[str, float]:
+    """A fresh critic regressed on the complete rows' Monte-Carlo returns (`horizon` steps)
+    instead of TD targets, for `epochs` passes (Adam, the algorithm's critic learning rate, batch
+    1024); 10 % of the rows held out. Then asked, on held-out rows, what the TD-trained critic was
+    asked. `form` "plain": MATD3's critic architecture (`fresh.critic`, another initialisation);
+    "advantage": `AdvantageCritic`, its reference the imitating actor's deterministic action."""
+    returns, complete = buffer_returns(algo, num_envs, cuts, horizon)
+    rows = torch.nonzero(complete).squeeze(-1)
+    if rows.numel() < 100:
+        raise ValueError(f"{rows.numel()} rows have {horizon} steps of their episode after them: "
+                         "collect more critic steps (--critic-warmup-steps)")
+    rows = rows[torch.randperm(rows.numel(), generator=generator)]
+    held, train = rows[: rows.numel() // 10], rows[rows.numel() // 10:]
+    storage = algo.buffer.storage
+    if form == "plain":
+        critic = fresh.critic
+
+        def q(state: torch.Tensor, joint: torch.Tensor) -> torch.Tensor:
+            return algo.q_values(critic, state, joint)[0]
+
+        def q_of(index: torch.Tensor) -> torch.Tensor:
+            return q(storage["state"][index], joint_actions(storage["actions"][index]))
+    elif form == "advantage":
+        with seeded_init(fresh.init_seed):
+            critic = AdvantageCritic(algo.spec, algo.config.hidden)
+
+        def q(state: torch.Tensor, joint: torch.Tensor) -> torch.Tensor:  # up to the reference term, equal per state
+            return critic.v(state, joint.shape[1]) + critic.a(state, joint)
+
+        def q_of(index: torch.Tensor) -> torch.Tensor:
+            with torch.no_grad():
+                reference = joint_actions(actor_action(algo.actor, storage["obs"][index]))
+            return critic(storage["state"][index], joint_actions(storage["actions"][index]), reference)
+    else:
+        raise ValueError(f"unknown critic form {form!r}; known: plain, advantage")
+    optim = torch.optim.Adam(critic.parameters(), lr=algo.config.critic_lr)
+
+    for _ in range(epochs):
+        for batch in train[torch.randperm(train.numel(), generator=generator)].split(1024):
+            loss = ((q_of(batch) - returns[batch]) ** 2).mean()
+            optim.zero_grad()
+            loss.backward()
+            optim.step()
+    with torch.no_grad():
+        residual = float(((q_of(held) - returns[held]) ** 2).mean())
+        r2 = 1.0 - residual / float(returns[held].var())
+        rms = residual ** 0.5
+    pick = held[torch.randint(held.numel(), (min(PAIRS, held.numel()),), generator=generator)]
+    figures = rank(q, expert, storage["obs"][pick], storage["state"][pick], storage["actions"][pick], generator)
+    with torch.no_grad():
+        figures["Q mean"] = float(q_of(pick).mean())  # the buffer's actions, the reference term included
+    return {"rows": float(rows.numel()), "held-out R^2": r2, "held-out RMS error": rms,
+            "return mean": float(returns[pick].mean()), **figures}
 
 
 def main() -> None:
@@ -89,13 +204,20 @@ def main() -> None:
     parser.add_argument("--finetune-steps", type=int, default=4_000)
     parser.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                         help="scenario override for the worlds, e.g. episode.dt_s=5 (repeatable)")
+    parser.add_argument("--updates-per-step", type=float, default=1.0, help="critic updates per batched step")
+    parser.add_argument("--fit-returns", type=int, default=0, metavar="EPOCHS",
+                        help="also regress a fresh critic on the Monte-Carlo returns after the critic phase")
+    parser.add_argument("--return-horizon", type=int, default=RETURN_HORIZON,
+                        help="steps of its episode a row needs after it to count as complete for the fit")
+    parser.add_argument("--fit-form", action="append", choices=("plain", "advantage"), default=None,
+                        help="the fitted critic's form (repeatable; default plain): MATD3's, or V(s) + A(s, a) - A(s, mu(s))")
     parser.add_argument("--algo-set", action="append", default=[], metavar="KEY=VALUE",
                         help="MATD3 configuration override, e.g. exploration_noise=0.5 (repeatable)")
     args = parser.parse_args()
     torch.set_num_threads(1)
     try:
         config = ImitationConfig(critic_warmup_steps=args.critic_warmup_steps, finetune_steps=args.finetune_steps,
-                                 overrides=dict(parse_cli_override(text) for text in args.set),
+                                 updates_per_step=args.updates_per_step, overrides=dict(parse_cli_override(text) for text in args.set),
                                  algo_overrides=dict(parse_cli_override(text) for text in args.algo_set))
         if config.critic_warmup_steps + config.finetune_steps > 1_000_000:
             parser.error("the probe reads the replay buffer unwrapped: at most 1,000,000 steps in all")
@@ -108,16 +230,25 @@ def main() -> None:
     expert = ScriptedController.for_env(env)
     probe_generator = torch.Generator().manual_seed(1)
     print(f"MATD3, 4v2-calm, seed {args.seed}, {PAIRS} transitions from the replay buffer per probe"
-          + "".join(f", {text}" for text in args.set + args.algo_set))
+          + "".join(f", {text}" for text in args.set + args.algo_set)
+          + (f", {args.updates_per_step:g} updates per batched step" if args.updates_per_step != 1.0 else ""))
     cuts: list[int] = []
     for phase, steps in (("critic only", args.critic_warmup_steps), ("then all", args.finetune_steps)):
         if steps == 0:
             continue
-        finetune(algo, env, ImitationConfig(critic_warmup_steps=steps) if phase == "critic only"
-                 else ImitationConfig(finetune_steps=steps), seed=args.seed)
+        finetune(algo, env, ImitationConfig(critic_warmup_steps=steps, updates_per_step=args.updates_per_step)
+                 if phase == "critic only" else ImitationConfig(finetune_steps=steps, updates_per_step=args.updates_per_step),
+                 seed=args.seed)
         cuts.append(algo.buffer.size)
         figures = probe(algo, expert, env.num_envs, probe_generator, cuts)
         print(f"after {steps} steps, {phase}: " + ", ".join(f"{k} {v:.3f}" for k, v in figures.items()), flush=True)
+        if phase == "critic only" and args.fit_returns:
+            for form in args.fit_form or ["plain"]:
+                fresh = build_imitator("matd3", env, config, args.seed + 1)
+                figures = fit_to_returns(algo, fresh, expert, env.num_envs, cuts, args.fit_returns, probe_generator, form,
+                                         args.return_horizon)
+                print(f"a fresh {form} critic regressed on the returns, {args.fit_returns} epochs: "
+                      + ", ".join(f"{k} {v:.3f}" for k, v in figures.items()), flush=True)
 
 
 if __name__ == "__main__":

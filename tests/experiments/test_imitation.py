@@ -123,8 +123,7 @@ def test_the_command_refuses_bad_input_before_any_work(argv, message, capsys):
     assert message in capsys.readouterr().err
 
 
-def test_the_critic_probes_returns_restart_at_each_episode_end():
-    """scripts/critic_probe.py's G_t = r_t + gamma G_{t+1}, cut where an episode ends."""
+def _critic_probe():
     import importlib.util
     from pathlib import Path
 
@@ -132,7 +131,54 @@ def test_the_critic_probes_returns_restart_at_each_episode_end():
     spec = importlib.util.spec_from_file_location("critic_probe", path)
     probe = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(probe)
+    return probe
+
+
+def test_the_critic_probes_returns_restart_at_each_episode_end():
+    """scripts/critic_probe.py's G_t = r_t + gamma G_{t+1}, cut where an episode ends."""
+    probe = _critic_probe()
     reward = torch.tensor([[1.0], [2.0], [4.0], [8.0]])
     done = torch.tensor([False, True, False, False])
     returns = probe.discounted_returns(reward, done, gamma=0.5)
     torch.testing.assert_close(returns, torch.tensor([[1.0 + 0.5 * 2.0], [2.0], [4.0 + 0.5 * 8.0], [8.0]]))
+
+
+def test_the_critic_probe_counts_a_row_complete_only_with_its_horizon_ahead_or_a_termination():
+    """Two worlds, 6 steps, a phase cut after step 3 (in both): world 0 also terminates after step 1
+    and is truncated after step 5; world 1 runs from the cut to the end of the buffer."""
+    from types import SimpleNamespace
+
+    probe = _critic_probe()
+    t, b = 6, 2
+    terminated = torch.zeros(t, b, dtype=torch.bool)
+    truncated = torch.zeros(t, b, dtype=torch.bool)
+    terminated[1, 0] = True
+    truncated[5, 0] = True
+    storage = {"reward": torch.ones(t * b, 1), "terminated": terminated.reshape(-1), "truncated": truncated.reshape(-1)}
+    algo = SimpleNamespace(buffer=SimpleNamespace(size=t * b, storage=storage), spec=SimpleNamespace(n_agents=1),
+                           config=SimpleNamespace(gamma=1.0, n_step=1))
+    returns, complete = probe.buffer_returns(algo, num_envs=b, cuts=[4 * b], horizon=3)
+    returns, complete = returns.view(t, b), complete.view(t, b)
+    # world 0: steps 0-1 end in a termination (2, 1 steps left: complete all the same); 2-3 at the cut
+    # (2, 1 steps left), 4-5 at the truncation (2, 1)
+    assert complete[:, 0].tolist() == [True, True, False, False, False, False]
+    assert returns[:, 0].tolist() == [2.0, 1.0, 2.0, 1.0, 2.0, 1.0]
+    # world 1: steps 0-3 end at the cut (4, 3, 2, 1 left), steps 4-5 at the buffer's end (2, 1 left)
+    assert complete[:, 1].tolist() == [True, True, False, False, False, False]
+    assert returns[:, 1].tolist() == [4.0, 3.0, 2.0, 1.0, 2.0, 1.0]
+
+
+def test_the_critic_probes_advantage_form_is_the_value_at_the_policys_action():
+    from samarl.env.spec import EnvSpec
+
+    probe = _critic_probe()
+    spec = EnvSpec(n_agents=3, obs_dim=4, state_dim=5, act_dim=2, n_scenes=4, episode_limit=10)
+    critic = probe.AdvantageCritic(spec, (8,))
+    state = torch.randn(6, 5)
+    reference = probe.joint_actions(torch.rand(6, 3, 2) * 2 - 1)
+    other = probe.joint_actions(torch.rand(6, 3, 2) * 2 - 1)
+    with torch.no_grad():
+        torch.testing.assert_close(critic(state, reference, reference), critic.v(state, 3))
+        gap = critic(state, other, reference) - critic(state, reference, reference)
+        torch.testing.assert_close(gap, critic.a(state, other) - critic.a(state, reference))
+    assert not torch.allclose(gap, torch.zeros_like(gap))

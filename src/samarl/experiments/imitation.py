@@ -107,7 +107,8 @@ def finetune(algo, env, config: "ImitationConfig", seed: int, log=None) -> None:
             for group, rate in zip(groups, rates):
                 group["lr"] = 0.0 if phase == "critic" else rate
             cfg = TrainerConfig(total_env_steps=steps, num_envs=env.num_envs, warmup_steps=0, eval_interval=0,
-                                checkpoint_interval=0, seed=seed, run_dir=str(Path(run_dir) / phase), progress=False)
+                                updates_per_step=config.updates_per_step, checkpoint_interval=0, seed=seed,
+                                run_dir=str(Path(run_dir) / phase), progress=False)
             trainer = Trainer(cfg, algo, env)
             try:
                 summary = trainer.train()
@@ -139,6 +140,8 @@ class ImitationConfig:
     learning rate at 0, so its critic learns the imitating policy's values first (0: no fine-tuning)."""
     finetune_steps: int = 0
     """Fine-tuning, phase 2: environment steps of the algorithm's own updates, actor included."""
+    updates_per_step: float = 1.0
+    """Fine-tuning: algorithm updates per batched environment step (the trainer's `updates_per_step`)."""
     overrides: dict[str, Any] = field(default_factory=dict)
     """Scenario overrides with dotted keys ({"network.kind": "ideal"}), for training and evaluation worlds."""
     algo_overrides: dict[str, Any] = field(default_factory=dict)
@@ -153,6 +156,8 @@ class ImitationConfig:
         for name in ("critic_warmup_steps", "finetune_steps"):
             if getattr(self, name) < 0:
                 raise ValueError(f"imitation: {name} = {getattr(self, name)} must be at least 0")
+        if not (self.updates_per_step > 0 and math.isfinite(self.updates_per_step)):
+            raise ValueError(f"imitation: updates_per_step = {self.updates_per_step} must be a positive finite number")
 
     @property
     def finetunes(self) -> bool:
@@ -313,6 +318,8 @@ def main(argv: Sequence[str] | None = None) -> list[dict[str, Any]]:
                    help="then fine-tune: environment steps of updates with the actor frozen (off-policy algorithms)")
     p.add_argument("--finetune-steps", type=int, default=defaults.finetune_steps,
                    help="then environment steps of the algorithm's own updates, actor included")
+    p.add_argument("--updates-per-step", type=float, default=defaults.updates_per_step,
+                   help="fine-tuning: algorithm updates per batched environment step")
     p.add_argument("--set", action="append", default=[], metavar="SECTION.FIELD=VALUE",
                    help="scenario override, as for `samarl evaluate` (repeatable)")
     p.add_argument("--algo-set", action="append", default=[], metavar="KEY=VALUE",
@@ -328,6 +335,7 @@ def main(argv: Sequence[str] | None = None) -> list[dict[str, Any]]:
         config = ImitationConfig(preset=args.preset, num_envs=args.num_envs, rounds=args.rounds,
                                  steps_per_round=args.steps_per_round, epochs=args.epochs, episodes=args.episodes,
                                  critic_warmup_steps=args.critic_warmup_steps, finetune_steps=args.finetune_steps,
+                                 updates_per_step=args.updates_per_step,
                                  overrides=dict(parse_cli_override(text) for text in args.set),
                                  algo_overrides=dict(parse_cli_override(text) for text in args.algo_set))
         resolve_config(config.preset, config.overrides)
