@@ -59,6 +59,19 @@ def test_a_bad_trainer_setting_names_the_setting_and_leaves_no_run_directory(tmp
     assert not run_dir.exists()
 
 
+@pytest.mark.parametrize("setting, flag", [("eval_episodes=2", "--eval-episodes"), ("num_envs=4", "--num-envs"),
+                                           ("total_env_steps=9", "--steps"), ("seed=3", "--seed")])
+def test_a_trainer_setting_that_an_argument_sets_is_refused_with_the_argument(setting, flag, tmp_path, capsys):
+    # Before, the worlds were built for the argument's value and the run failed after training.
+    run_dir = tmp_path / "run"
+    code = cli.main(["train", "--algo", "matd3", "--preset", "4v2", "--steps", "5", "--num-envs", "2",
+                     "--eval-episodes", "1", "--run-dir", str(run_dir), "--trainer-set", setting])
+    assert code == 2
+    err = capsys.readouterr().err
+    assert f"trainer setting(s) {setting.split('=')[0]} cannot be overridden" in err and flag in err
+    assert not run_dir.exists()
+
+
 def test_resume_without_a_checkpoint_says_it_starts_a_new_run(tmp_path, capsys, monkeypatch):
     import samarl.experiments.train as train_module
 

@@ -79,6 +79,14 @@ def train(
     progress: bool = True,
 ) -> dict[str, Any]:
     """Train `algorithm` on `preset`; returns the trainer's summary."""
+    # The trainer settings that the arguments set, and that build the worlds (training and evaluation):
+    # an override of one would leave the worlds built for the argument's value.
+    taken = {"total_env_steps": "total_env_steps (--steps)", "num_envs": "num_envs (--num-envs)",
+             "eval_episodes": "eval_episodes (--eval-episodes)", "seed": "seed (--seed)", "run_dir": "run_dir (--run-dir)"}
+    clashes = sorted(set(trainer_overrides or {}) & set(taken))
+    if clashes:
+        raise ConfigError(f"trainer setting(s) {', '.join(clashes)} cannot be overridden: they are train()'s own "
+                          f"arguments, set them there: {', '.join(taken[k] for k in clashes)}")
     run_dir = Path(run_dir)
     cfg = resolve_config(preset, scenario_overrides)
     env = TrackingEnv(cfg, num_envs=num_envs, device=device, seed=seed, autoreset=True)
