@@ -114,6 +114,8 @@ def test_samarls_actor_imitates_the_scripted_controller_on_4v2_calm():
     (["--seeds", "0,a"], "comma-separated integers"),
     (["--algo", "mappo", "--finetune-steps", "10"], "off-policy algorithms only, not 'mappo'"),
     (["--algo-set", "actor_rl=1e-4"], "actor_rl"),
+    (["--updates-per-step", "0"], "updates_per_step = 0.0 must be a positive finite number"),
+    (["--algo", "dsbm", "--algo-set", "n_step=3"], "n_step"),
 ])
 def test_the_command_refuses_bad_input_before_any_work(argv, message, capsys):
     from samarl.experiments.imitation import main
