@@ -38,6 +38,7 @@ from torch import nn
 import samarl
 from samarl.algos.core.agents import append_agent_id, centralised_critic_input, joint_actions
 from samarl.algos.core.networks import EnsembleMLP
+from samarl.algos.core.returns import gae
 from samarl.algos.core.seeding import seeded_init
 from samarl.env.config import parse_cli_override
 from samarl.env.scripted import ScriptedController
@@ -49,13 +50,11 @@ RETURN_HORIZON = 300  # gamma^300 = 0.05 of a complete row's return is missing a
 
 def discounted_returns(reward: torch.Tensor, done: torch.Tensor, gamma: float) -> torch.Tensor:
     """G_t = r_t + gamma G_{t+1} inside each episode, backwards over time-ordered rows: reward
-    [T, ...], done [T, ...] broadcastable to it (an episode ends after row t) -> [T, ...]."""
-    out = torch.zeros_like(reward)
-    running = torch.zeros_like(reward[0])
-    for t in range(reward.shape[0] - 1, -1, -1):
-        running = reward[t] + gamma * running * (~done[t]).to(reward.dtype)
-        out[t] = running
-    return out
+    [T, B, *agents], done [T, B] (an episode ends after row t) -> [T, B, *agents]. The package's
+    GAE with lambda = 1 and no values (`samarl.algos.core.returns.gae`, as MA-A3C's n-step
+    returns use it), every episode end counted as a truncation."""
+    zeros = torch.zeros_like(reward)
+    return gae(reward, zeros, zeros, torch.zeros_like(done), done, gamma, lam=1.0)[0]
 
 
 def buffer_returns(algo, num_envs: int, cuts: list[int], horizon: int) -> tuple[torch.Tensor, torch.Tensor]:
@@ -71,13 +70,16 @@ def buffer_returns(algo, num_envs: int, cuts: list[int], horizon: int) -> tuple[
     done = (terminated | buf.storage["truncated"][:size].view(-1, num_envs)).clone()
     for cut in cuts:
         done[cut // num_envs - 1] = True
-    returns = discounted_returns(reward, done.unsqueeze(-1), algo.config.gamma).reshape(size, -1)
+    done[-1] = True  # the collected steps end there too
+    returns = discounted_returns(reward, done, algo.config.gamma).reshape(size, -1)
     follow = torch.zeros_like(terminated, dtype=torch.long)  # [T, B]: steps of the episode from this row on
-    ends_terminated = torch.zeros_like(terminated)
+    ends_terminated = torch.zeros_like(terminated)  # [T, B]: that episode ended in a termination
     for t in range(done.shape[0] - 1, -1, -1):
-        last = done[t] | (t == done.shape[0] - 1)
-        follow[t] = torch.where(last, 1, follow[min(t + 1, done.shape[0] - 1)] + 1)
-        ends_terminated[t] = torch.where(last, terminated[t], ends_terminated[min(t + 1, done.shape[0] - 1)])
+        if t == done.shape[0] - 1:
+            follow[t], ends_terminated[t] = 1, terminated[t]
+            continue
+        follow[t] = torch.where(done[t], 1, follow[t + 1] + 1)
+        ends_terminated[t] = torch.where(done[t], terminated[t], ends_terminated[t + 1])
     complete = (ends_terminated | (follow >= horizon)).reshape(size)
     if algo.config.n_step > 1:  # the rows hold n-step sums, not the one-step rewards summed here
         returns, complete = torch.full_like(returns, float("nan")), torch.zeros_like(complete)
@@ -171,10 +173,11 @@ def fit_to_returns(algo, fresh, expert, num_envs: int, cuts: list[int], epochs: 
         def q(state: torch.Tensor, joint: torch.Tensor) -> torch.Tensor:  # up to the reference term, equal per state
             return critic.v(state, joint.shape[1]) + critic.a(state, joint)
 
+        with torch.no_grad():  # the actor is fixed here: its joint action once per row, not per epoch
+            reference = joint_actions(actor_action(algo.actor, storage["obs"][: algo.buffer.size]))
+
         def q_of(index: torch.Tensor) -> torch.Tensor:
-            with torch.no_grad():
-                reference = joint_actions(actor_action(algo.actor, storage["obs"][index]))
-            return critic(storage["state"][index], joint_actions(storage["actions"][index]), reference)
+            return critic(storage["state"][index], joint_actions(storage["actions"][index]), reference[index])
     else:
         raise ValueError(f"unknown critic form {form!r}; known: plain, advantage")
     optim = torch.optim.Adam(critic.parameters(), lr=algo.config.critic_lr)
@@ -226,6 +229,10 @@ def main() -> None:
         algo = build_imitator("matd3", env, config, args.seed)
     except ValueError as error:  # ConfigError included
         parser.error(str(error))
+    if args.fit_returns and algo.config.n_step > 1:
+        parser.error("--fit-returns sums the one-step rewards of the buffer: it needs n_step = 1")
+    if args.fit_returns < 0 or args.return_horizon < 1:
+        parser.error(f"--fit-returns {args.fit_returns} must be at least 0, --return-horizon {args.return_horizon} at least 1")
     dagger(algo, env, config, args.seed)
     expert = ScriptedController.for_env(env)
     probe_generator = torch.Generator().manual_seed(1)

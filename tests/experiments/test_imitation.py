@@ -139,8 +139,8 @@ def _critic_probe():
 def test_the_critic_probes_returns_restart_at_each_episode_end():
     """scripts/critic_probe.py's G_t = r_t + gamma G_{t+1}, cut where an episode ends."""
     probe = _critic_probe()
-    reward = torch.tensor([[1.0], [2.0], [4.0], [8.0]])
-    done = torch.tensor([False, True, False, False])
+    reward = torch.tensor([[1.0], [2.0], [4.0], [8.0]])  # [T, B = 1]
+    done = torch.tensor([[False], [True], [False], [False]])
     returns = probe.discounted_returns(reward, done, gamma=0.5)
     torch.testing.assert_close(returns, torch.tensor([[1.0 + 0.5 * 2.0], [2.0], [4.0 + 0.5 * 8.0], [8.0]]))
 

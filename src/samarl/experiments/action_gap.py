@@ -23,7 +23,7 @@ the scripted one.
     python -m samarl.experiments.action_gap                       # 4v2-calm, hold 1, 5 and 20 steps
     python -m samarl.experiments.action_gap --preset 12v4-calm --seeds 0,1,2
 
-This is a diagnostic (docs/sa-marl.md, "How much one command is worth"); nothing in training uses it.
+This is a diagnostic (docs/sa-marl.md, "Why the critic cannot rank"); nothing in training uses it.
 """
 
 from __future__ import annotations
@@ -129,6 +129,9 @@ def measure(config: GapConfig, seed: int, overrides: dict | None = None) -> dict
     for hold in config.holds:
         for name in VARIANTS:
             gap = torch.empty_like(base)
+            # One rollout per agent, not one batch of N copies of the worlds: the generator's draws
+            # for a batch of N*B worlds differ from those for B, so the copies would not share the
+            # scripted rollout's random numbers (only the restored state of these B worlds does).
             for agent in range(env.n_agents):
                 def deviate(t: int, actions: torch.Tensor, agent=agent) -> torch.Tensor:
                     if t >= hold:
