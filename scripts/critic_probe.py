@@ -1,6 +1,6 @@
 """What MATD3's critic has learned of a tracking policy: does it rank the scripted action first?
 
-The imitation diagnostic (`samarl.experiments.imitation`, docs/sa-marl.md) fits MATD3's actor to
+The imitation diagnostic (`samarl.experiments.imitation`, docs/sa-marl-offpolicy.md) fits MATD3's actor to
 the scripted controller; then the critic alone is trained on that policy's own experience (the
 actor's learning rate at 0), and, after each phase below, 2,048 transitions are drawn from the
 replay buffer and the critic asked, agent by agent: with every other agent on its scripted action,

@@ -10,6 +10,7 @@ import sys
 import torch
 
 from samarl.env.config import ConfigError, parse_cli_override
+from samarl.experiments.defaults import DEMO_NUM_ENVS, DEMO_STEPS
 
 
 def _overrides(items: list[str] | None) -> dict:
@@ -176,6 +177,16 @@ def cmd_eval(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_export(args: argparse.Namespace) -> int:
+    from samarl.experiments.runs import export_policy
+
+    out = export_policy(args.run, args.out)
+    size = (out / "checkpoint.pt").stat().st_size
+    print(f"policy of {args.run} written to {out} (checkpoint.pt {size / 1024:.0f} KiB, loads weights-only); "
+          f"`samarl eval {out}` evaluates it")
+    return 0
+
+
 def cmd_view(args: argparse.Namespace) -> int:
     from samarl.experiments.final_eval import write_episode_replay
 
@@ -203,6 +214,11 @@ def cmd_sweep(args: argparse.Namespace) -> int:
 
 def _add_pipeline_commands(sub: "argparse._SubParsersAction[argparse.ArgumentParser]") -> None:
     """eval, view and sweep (docs/pipeline.md)."""
+    p = sub.add_parser("export", help="write a run's trained policy alone (networks and normalisers, kilobytes, "
+                                      "weights-only) as a run directory of its own")
+    p.add_argument("run", metavar="RUN", help="run directory with checkpoint.pt")
+    p.add_argument("--out", required=True, help="directory to write (run.json, scenario.json, checkpoint.pt)")
+    p.set_defaults(func=cmd_export)
     p = sub.add_parser("eval", help="final evaluation of a run (eval_final.json, trajectories.npz), or of a baseline")
     p.add_argument("run", metavar="RUN", nargs="?", help="run directory (from samarl train or samarl sweep)")
     p.add_argument("--episodes", type=_count, default=20, help="evaluation episodes (default 20, SPEC §10's minimum)")
@@ -261,9 +277,9 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("demo", help="the main job: train SA-MARL for a few minutes, compare it with the scripted "
                                     "controller and a random policy, write figures and 3-D replays")
     _add_common(p)
-    p.add_argument("--steps", type=_count, default=40_000, help="environment steps per seed")
+    p.add_argument("--steps", type=_count, default=DEMO_STEPS, help="environment steps per seed")
     p.add_argument("--seeds", type=_count, default=2, help="training seeds, SEED to SEED+SEEDS-1, one process each")
-    p.add_argument("--num-envs", type=_count, default=16)
+    p.add_argument("--num-envs", type=_count, default=DEMO_NUM_ENVS, help="worlds stepped together per seed")
     p.add_argument("--episodes", type=_count, default=20, help="final evaluation episodes per policy")
     p.add_argument("--workers", type=_count, default=None, help="processes (default: one per seed)")
     p.add_argument("--no-progress", action="store_true")

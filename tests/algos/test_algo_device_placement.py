@@ -11,12 +11,13 @@ from __future__ import annotations
 import pytest
 
 import samarl
+from samarl.algos.core.base import OffPolicyAlgorithm
 from samarl.algos.core.trainer import Trainer, TrainerConfig
 from samarl.algos.registry import ALGORITHMS, make_algorithm
 from samarl.experiments.train import tracking_evaluator
 
 SMALL_REPLAY = {"batch_size": 32, "buffer_size": 1_000}  # a checkpoint holds the replay
-OVERRIDES = {"mappo": {"rollout_length": 8, "ppo_epochs": 2}}
+OVERRIDES = {"mappo": {"rollout_length": 8, "ppo_epochs": 2}, "samarl": {"rollout_length": 8, "ppo_epochs": 2}}
 
 
 @pytest.mark.parametrize("name", sorted(set(ALGORITHMS) - {"maa3c"}))
@@ -25,7 +26,7 @@ def test_training_makes_every_tensor_on_a_named_device(name, tmp_path, deviceles
     env = samarl.make_env("4v2-calm", num_envs=2, seed=0, autoreset=True, overrides=scenario)
     evaluate = tracking_evaluator(samarl.make_env("4v2-calm", num_envs=2, seed=9, overrides=scenario), seed=9)
     algo = make_algorithm(name, env.spec, OVERRIDES.get(name, SMALL_REPLAY), seed=0)
-    on_policy = name == "mappo"
+    on_policy = not isinstance(algo, OffPolicyAlgorithm)
     cfg = TrainerConfig(total_env_steps=160, num_envs=2, warmup_steps=0 if on_policy else 40, eval_interval=80,
                         eval_episodes=2, checkpoint_interval=80, log_interval=40, run_dir=str(tmp_path), progress=False)
     trainer = Trainer(cfg, algo, env, evaluate)

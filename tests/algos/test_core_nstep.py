@@ -76,7 +76,7 @@ def test_the_target_bootstraps_with_gamma_to_the_steps_summed():
     torch.testing.assert_close(algo.bootstrap_discount(sample), torch.tensor([[0.9], [0.81], [0.0]]))
 
 
-@pytest.mark.parametrize("name", ["maddpg", "matd3", "masac", "maac", "samarl"])
+@pytest.mark.parametrize("name", ["maddpg", "matd3", "masac", "maac", "samarl_offpolicy"])
 def test_off_policy_algorithms_store_n_step_rows_and_learn_from_them(name):
     env = SyntheticEnv(SPEC, num_envs=4)
     algo = make_algorithm(name, SPEC, SMALL)

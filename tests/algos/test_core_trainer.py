@@ -124,8 +124,11 @@ def test_resume_continues_exactly_as_an_uninterrupted_run(tmp_path, kind):
     assert same_parameters(full.algo, resumed.algo)
     assert read_jsonl(tmp_path / "full" / "episodes.jsonl") == read_jsonl(tmp_path / "split" / "episodes.jsonl")
     # The split run also evaluated where its first part ended (step 60); otherwise the same.
-    split_evals = [e for e in read_jsonl(tmp_path / "split" / "eval.jsonl") if e["env_step"] != 60]
-    assert read_jsonl(tmp_path / "full" / "eval.jsonl") == split_evals
+    # Wall times differ between runs; they grow along each run, over the resumed sitting too.
+    split = read_jsonl(tmp_path / "split" / "eval.jsonl")
+    assert all(a["wall_s"] <= b["wall_s"] for a, b in zip(split, split[1:]))
+    split_evals = [{k: v for k, v in e.items() if k != "wall_s"} for e in split if e["env_step"] != 60]
+    assert [{k: v for k, v in e.items() if k != "wall_s"} for e in read_jsonl(tmp_path / "full" / "eval.jsonl")] == split_evals
     obs = full.current.obs
     assert torch.equal(full.algo.act(obs, None, deterministic=False), resumed.algo.act(obs, None, deterministic=False))
     assert torch.equal(full.generator.get_state(), resumed.generator.get_state())

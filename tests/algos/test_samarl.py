@@ -16,7 +16,7 @@ SMALL = {"batch_size": 32, "buffer_size": 500, "hidden": [32, 32], "latent_dim":
 
 
 def filled(overrides=None, spec=SPEC, steps=20, seed=0):
-    algo = make_algorithm("samarl", spec, {**SMALL, **(overrides or {})}, seed=seed)
+    algo = make_algorithm("samarl_offpolicy", spec, {**SMALL, **(overrides or {})}, seed=seed)
     env = SyntheticEnv(spec, num_envs=4, seed=seed)
     before = env.reset()
     for _ in range(steps):
@@ -86,7 +86,7 @@ def test_save_then_load_gives_identical_actions_and_updates(overrides):
     algo, result = filled(overrides, seed=3)
     for _ in range(3):
         algo.update()
-    clone = make_algorithm("samarl", SPEC, {**SMALL, **overrides}, seed=77)
+    clone = make_algorithm("samarl_offpolicy", SPEC, {**SMALL, **overrides}, seed=77)
     clone.load_state_dict(algo.state_dict())
     for deterministic in (True, False):
         assert torch.equal(clone.act(result.obs, None, deterministic=deterministic),
@@ -318,18 +318,18 @@ def test_the_critic_loss_uses_the_stored_topology():
 
 
 def test_config_comes_from_the_toml_file_with_overrides():
-    cfg = algorithm_config("samarl", {"fusion": "fixed", "fusion_weight": 0.0})
+    cfg = algorithm_config("samarl_offpolicy", {"fusion": "fixed", "fusion_weight": 0.0})
     assert cfg.fusion == "fixed" and cfg.fusion_weight == 0.0 and cfg.update_rule == "sac"
-    assert isinstance(make_algorithm("samarl", SPEC, SMALL), SAMARL)
+    assert isinstance(make_algorithm("samarl_offpolicy", SPEC, SMALL), SAMARL)
 
 
 def test_bad_hyperparameters_fail_with_the_field_name():
     with pytest.raises(ConfigError, match="fusion_weight_range"):
-        algorithm_config("samarl", {"fusion_weight_range": [0.8, 0.2]})
+        algorithm_config("samarl_offpolicy", {"fusion_weight_range": [0.8, 0.2]})
     with pytest.raises(ConfigError, match="n_heads"):
-        algorithm_config("samarl", {"critic_dim": 30, "n_heads": 4})
+        algorithm_config("samarl_offpolicy", {"critic_dim": 30, "n_heads": 4})
     with pytest.raises(ConfigError, match="fusion"):
-        algorithm_config("samarl", {"fusion": "average"})
+        algorithm_config("samarl_offpolicy", {"fusion": "average"})
 
 
 # ---------------------------------------------------------------------------- learning (slow)
@@ -344,7 +344,7 @@ def test_samarl_beats_the_random_policy_on_simple_spread(tmp_path):
     from samarl.experiments.mpe_check import UniformPolicy
 
     env, eval_env = make_mpe_env(num_envs=8, seed=0), make_mpe_env(num_envs=10, seed=10_000)
-    algo = make_algorithm("samarl", env.spec, {"buffer_size": 30_000}, seed=0)
+    algo = make_algorithm("samarl_offpolicy", env.spec, {"buffer_size": 30_000}, seed=0)
     cfg = TrainerConfig(total_env_steps=30_000, num_envs=8, warmup_steps=2_500, updates_per_step=1,
                         eval_interval=0, checkpoint_interval=0, run_dir=str(tmp_path), progress=False)
     Trainer(cfg, algo, env).train()
@@ -358,14 +358,14 @@ def test_samarl_beats_the_random_policy_on_4v2_calm(tmp_path):
     """About 2-4 min on one core: 12k environment steps of 16 worlds, one update per batched step;
     evaluated on 10 worlds from seeds disjoint from training with the deterministic policy.
     Standing still passes this bar too: at this budget what SA-MARL learns is not to crash, which
-    shows only where its untrained policy crashed (docs/sa-marl.md, "Short runs")."""
+    shows only where its untrained policy crashed (docs/sa-marl-offpolicy.md, "Short runs")."""
     import samarl
     from samarl.algos.core.trainer import Trainer, TrainerConfig
     from samarl.experiments.evaluate import run_episodes
 
     env = samarl.make_env("4v2-calm", num_envs=16, seed=0, autoreset=True)
     eval_env = samarl.make_env("4v2-calm", num_envs=10, seed=1_000_000)
-    algo = make_algorithm("samarl", env.spec, {"buffer_size": 12_000}, seed=0)
+    algo = make_algorithm("samarl_offpolicy", env.spec, {"buffer_size": 12_000}, seed=0)
     cfg = TrainerConfig(total_env_steps=12_000, num_envs=16, warmup_steps=2_000, updates_per_step=1,
                         eval_interval=0, checkpoint_interval=0, run_dir=str(tmp_path), progress=False)
     Trainer(cfg, algo, env).train()

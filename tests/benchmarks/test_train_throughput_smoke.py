@@ -26,7 +26,7 @@ def test_each_algorithm_is_timed_collecting_and_updating_beside_the_scripted_con
     assert not case.results["scripted"].update.runs
     maddpg, mappo = case.results["maddpg"], case.results["mappo"]
     assert [(r.count, r.transitions) for r in maddpg.update.runs] == [(1, TINY.batch_size)]
-    rollout = 25 * TINY.num_envs  # MAPPO's configured rollout_length x B
+    rollout = 32 * TINY.num_envs  # MAPPO's configured rollout_length x B
     assert [(r.count, r.transitions) for r in mappo.update.runs] == [(1, rollout)]
     rows = train_throughput.table([case]).splitlines()[2:]
     assert [row.split()[1] for row in rows] == ["scripted", "maddpg", "mappo"]

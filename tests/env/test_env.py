@@ -23,7 +23,7 @@ def test_step_result_shapes(env4):
         assert getattr(r, name).shape == (B, N), name
     assert r.terminated.shape == r.truncated.shape == (B,)
     assert r.topology.shape == (B, N, N) and r.reception.shape == (B, N)
-    assert set(r.info["reward_components"]) == {"track", "form", "smooth", "vel", "safety"}
+    assert set(r.info["reward_components"]) == {"track", "form", "smooth", "vel", "safety", "approach"}
     assert r.info["error_flags"].dtype == torch.int32
     assert torch.isfinite(r.obs).all() and torch.isfinite(r.state).all()
     assert torch.allclose(r.reward, r.reward_scene + r.reward_general)

@@ -1,4 +1,4 @@
-"""The reward components of SPEC §6 on hand-built states."""
+"""The reward components on hand-built states, the approach shaping and the coordination range."""
 
 import math
 
@@ -6,6 +6,8 @@ import torch
 
 from samarl.env.config import RewardConfig
 from samarl.env.reward import (
+    approach_potential,
+    approach_shaping,
     compute_reward,
     formation_reward,
     smoothness_reward,
@@ -66,13 +68,14 @@ def test_split_sums_to_total_with_the_configured_weights():
     pair = torch.rand(B, N, N, generator=g) * 80
     mates = ~torch.eye(N, dtype=torch.bool).expand(B, N, N)
     r = compute_reward(
-        dist_m=torch.rand(B, N, generator=g) * 100, pair_dist=pair, same_target=mates, teammates=mates,
+        dist_m=torch.rand(B, N, generator=g) * 100, approach_before_m=torch.rand(B, N, generator=g) * 100,
+        approach_m=torch.rand(B, N, generator=g) * 100, pair_dist=pair, same_target=mates, teammates=mates,
         group_size=torch.full((B, N), N), vel=torch.rand(B, N, 3, generator=g), prev_vel=torch.rand(B, N, 3, generator=g),
         target_vel=torch.rand(B, N, 3, generator=g), collided=torch.tensor([[True, False, False], [False] * 3]),
         alive=torch.ones(B, N, dtype=torch.bool), cfg=CFG, v_max=2.5, a_max=1.0, dt=1.0,
     )
     c = r.components
-    assert torch.allclose(r.scene, CFG.w_track * c["track"] + CFG.w_vel * c["vel"])
+    assert torch.allclose(r.scene, CFG.w_track * c["track"] + CFG.w_vel * c["vel"] + CFG.w_approach * c["approach"])
     assert torch.allclose(r.general, CFG.w_form * c["form"] + CFG.w_smooth * c["smooth"] + CFG.w_safety * c["safety"])
     assert torch.allclose(r.total, r.scene + r.general)
     assert c["safety"][0, 0] == -1.0 and c["safety"][0, 1] == 0.0
@@ -82,9 +85,42 @@ def test_dead_auvs_get_no_reward():
     B, N = 1, 2
     mates = ~torch.eye(N, dtype=torch.bool).expand(B, N, N)
     r = compute_reward(
-        dist_m=torch.tensor([[10.0, 10.0]]), pair_dist=torch.full((B, N, N), 5.0), same_target=mates, teammates=mates,
+        dist_m=torch.tensor([[10.0, 10.0]]), approach_before_m=torch.tensor([[22.0, 22.0]]),
+        approach_m=torch.tensor([[20.0, 20.0]]), pair_dist=torch.full((B, N, N), 5.0), same_target=mates, teammates=mates,
         group_size=torch.full((B, N), 2), vel=torch.ones(B, N, 3), prev_vel=torch.zeros(B, N, 3),
         target_vel=torch.zeros(B, N, 3), collided=torch.ones(B, N, dtype=torch.bool),
         alive=torch.tensor([[True, False]]), cfg=CFG, v_max=2.5, a_max=1.0, dt=1.0,
     )
     assert r.total[0, 1] == 0.0 and r.total[0, 0] != 0.0
+
+
+def test_approach_shaping_is_the_discounted_change_of_the_potential_and_telescopes():
+    cfg = RewardConfig(approach_gamma=0.9, approach_scale_m=10.0)
+    assert approach_potential(torch.tensor(0.0), 10.0) == 0.0
+    assert approach_potential(torch.tensor(100.0), 10.0) == -10.0
+    # closing from 100 m to 90 m off: 0.9 * (-9) - (-10) = 1.9
+    assert math.isclose(approach_shaping(torch.tensor(100.0), torch.tensor(90.0), cfg).item(), 1.9, rel_tol=1e-6)
+    # Over a trajectory, sum_t gamma^t F_t = gamma^T Phi(s_T) - Phi(s_0) (Ng et al. 1999): what the
+    # shaping adds to a return depends on the end points only, so it cannot change which policy is best.
+    d = torch.tensor([170.0, 120.0, 60.0, 1.0, 1.0, 15.0])
+    shaped = sum(0.9**t * approach_shaping(d[t], d[t + 1], cfg) for t in range(len(d) - 1))
+    phi = lambda x: approach_potential(x, 10.0)  # noqa: E731
+    assert math.isclose(shaped.item(), (0.9 ** (len(d) - 1) * phi(d[-1]) - phi(d[0])).item(), rel_tol=1e-5)
+
+
+def test_velocity_and_formation_count_only_within_the_coordination_range():
+    B, N = 1, 2
+    mates = ~torch.eye(N, dtype=torch.bool).expand(B, N, N)
+    kwargs = dict(
+        dist_m=torch.tensor([[40.0, 200.0]]), approach_before_m=torch.tensor([[10.0, 170.0]]),
+        approach_m=torch.tensor([[10.0, 170.0]]),
+        pair_dist=torch.full((B, N, N), 5.0), same_target=mates, teammates=mates, group_size=torch.full((B, N), 2),
+        vel=torch.ones(B, N, 3), prev_vel=torch.zeros(B, N, 3), target_vel=torch.zeros(B, N, 3),
+        collided=torch.zeros(B, N, dtype=torch.bool), alive=torch.ones(B, N, dtype=torch.bool), v_max=2.5, a_max=1.0, dt=1.0,
+    )
+    everywhere = compute_reward(cfg=CFG, **kwargs).components
+    gated = compute_reward(cfg=RewardConfig(coordination_range_m=60.0), **kwargs).components
+    for name in ("vel", "form"):
+        assert everywhere[name][0, 1] < 0 and gated[name][0, 1] == 0.0  # 200 m away: not counted
+        assert gated[name][0, 0] == everywhere[name][0, 0] < 0  # 40 m away: counted
+    assert torch.equal(gated["smooth"], everywhere["smooth"]) and torch.equal(gated["track"], everywhere["track"])

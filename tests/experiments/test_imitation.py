@@ -59,7 +59,7 @@ def test_the_critic_phase_leaves_the_actor_and_the_second_phase_trains_it():
     """Phase 1 updates the critic with the actor's learning rate at 0; phase 2 updates both, and
     the configured learning rate is back afterwards."""
     env = samarl.make_env("4v2-calm", num_envs=4, seed=0, autoreset=True)
-    algo = make_algorithm("samarl", env.spec, {"buffer_size": 1_000, "batch_size": 32}, seed=0)  # updates from step 8
+    algo = make_algorithm("samarl_offpolicy", env.spec, {"buffer_size": 1_000, "batch_size": 32}, seed=0)  # updates from step 8
     actor0 = {k: v.clone() for k, v in algo.actor.state_dict().items()}
     critic0 = {k: v.clone() for k, v in algo.critic.state_dict().items()}
 
@@ -81,7 +81,7 @@ def test_the_regression_fits_rows_it_did_not_see():
     obs, labels, _ = _collect(env, expert, None, env.reset(seed=0), steps=60)
     held_env = samarl.make_env("4v2-calm", num_envs=4, seed=1, autoreset=True)
     held_obs, held_labels, _ = _collect(held_env, expert, None, held_env.reset(seed=1), steps=60)
-    algo = make_algorithm("samarl", env.spec, actor_only("samarl"), seed=0)
+    algo = make_algorithm("samarl_offpolicy", env.spec, actor_only("samarl_offpolicy"), seed=0)
 
     def held_error() -> float:
         with torch.no_grad():
@@ -97,7 +97,7 @@ def test_the_regression_fits_rows_it_did_not_see():
 def test_samarls_actor_imitates_the_scripted_controller_on_4v2_calm():
     """About 1 min on one core. The default diagnostic (4 DAgger rounds of 400 steps x 16 worlds):
     the imitating actor must track at least 0.8 as often as the scripted controller on the same 20
-    worlds; docs/sa-marl.md has every algorithm's and seed's figures (0.917 against 0.929 for
+    worlds; docs/sa-marl-offpolicy.md has every algorithm's and seed's figures (0.917 against 0.929 for
     SA-MARL seed 0). The regression's last loss was 0.0015-0.0019 in all 24 runs at 4v2-calm
     there; on round 0's rows of seed 0 a zero action scores 0.098 and the untrained actors
     0.098-0.116. (The loss need not fall from round to round: each DAgger round adds the states

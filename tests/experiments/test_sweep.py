@@ -215,3 +215,16 @@ def test_the_paper_grid_is_valid_and_has_144_runs(tmp_path):
 def test_other_run_settings_on_an_existing_sweep_directory_are_refused(sweep_copy):
     with pytest.raises(ConfigError, match="num_envs: 2 then, 4 now"):
         sweep_quietly(tiny_grid(num_envs=4), sweep_copy)
+
+
+def test_a_run_in_progress_is_shown_with_its_steps_latest_accuracy_and_time_left(local_sweep, tmp_path):
+    from samarl.experiments.sweep import progress_line
+
+    out, _, _ = local_sweep
+    spec = plan_runs(tiny_grid(), out)[0]
+    progress = json.loads((out / "mappo" / "4v2-calm" / "seed0" / "progress.json").read_text())
+    assert progress["env_steps"] == progress["total_env_steps"] == 200 and "accuracy_mean" in progress["last_eval"]
+    line = progress_line(spec)
+    assert line.startswith("  mappo/4v2-calm/seed0: 200/200 env steps (100 %), accuracy ") and "min of training left" in line
+    fresh = plan_runs(tiny_grid(), tmp_path / "new")[0]
+    assert progress_line(fresh).endswith(": starting")

@@ -27,7 +27,8 @@ ALGORITHMS: dict[str, str] = {
     "dsbm": "samarl.algos.dsbm:DSBM",
     "mappo": "samarl.algos.mappo:MAPPO",
     "maa3c": "samarl.algos.maa3c:MAA3C",
-    "samarl": "samarl.algos.samarl:SAMARL",
+    "samarl": "samarl.algos.samarl_ppo:SAMARLPPO",
+    "samarl_offpolicy": "samarl.algos.samarl:SAMARL",
 }
 
 

@@ -1,4 +1,8 @@
-"""SA-MARL: Scene-Adaptive Multi-Agent Reinforcement Learning with a dual-path critic.
+"""SA-MARL, off-policy (`samarl_offpolicy`): Scene-Adaptive MARL with a dual-path Q critic.
+
+The package's SA-MARL is the on-policy form, `samarl` (samarl.algos.samarl_ppo), which learns the
+tracking task; this off-policy form is the paper's literal one (Q values, replay) and is kept for
+comparison: on the tracking task it does not learn to track (docs/sa-marl-offpolicy.md, docs/learning.md).
 
 Tian, Wang, Lin, Han, Zhu, Liu, Zhu. "Multi-AUV Ad-hoc Networks-Based Multi-Target Tracking Based
 on Scene-Adaptive Embodied Intelligence", section "Proposed Scene-Adaptive MARL Algorithm"
@@ -26,7 +30,7 @@ Under it the update rule is SAC (Haarnoja et al. 2018: tanh-Gaussian actor, entr
 temperature; the default, chosen by measurement) or TD3 (Fujimoto et al. 2018: target smoothing,
 delayed actor), `update_rule`.
 
-Choices (docs/sa-marl.md gives the reasons and the measurements):
+Choices (docs/sa-marl-offpolicy.md gives the reasons and the measurements):
 - Critic input of agent i: [o_i, e_i, x] (its local observation, its one-hot id, the global
   state x of SPEC §3); its action a_i joins after the encoder, so the scene is identified from the
   state alone. Other agents' (z_j, a_j) reach agent i's values only through the attention.
@@ -192,7 +196,7 @@ def read_paths(q: torch.Tensor, scene: torch.Tensor) -> tuple[torch.Tensor, torc
 
 
 class SAMARL(OffPolicyAlgorithm):
-    name: ClassVar[str] = "samarl"
+    name: ClassVar[str] = "samarl_offpolicy"
     config_class: ClassVar[type[SAMARLConfig]] = SAMARLConfig
     config: SAMARLConfig
 
@@ -201,7 +205,7 @@ class SAMARL(OffPolicyAlgorithm):
         c, n, o, a = config, spec.n_agents, spec.obs_dim, spec.act_dim
         # Scene identification needs labels to learn from and more than one scene to choose between;
         # a task without them (MPE: n_scenes = 0) runs with one scene head and the fixed w
-        # (docs/sa-marl.md, "Tasks without scene labels").
+        # (docs/sa-marl-offpolicy.md, "Tasks without scene labels").
         self.identify = c.scene_identification and spec.n_scenes > 1
         self.n_scene_heads = spec.n_scenes if self.identify else 1
         self.sac = c.update_rule == "sac"

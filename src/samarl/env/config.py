@@ -44,6 +44,17 @@ class RewardConfig(StrictModel):
     w_vel: float = Field(0.3, ge=0.0)
     w_safety: float = Field(5.0, ge=0.0)
     spacing_penalty: float = Field(1.0, ge=0.0, description="r_form penalty per teammate closer than d_auv")
+    # Potential-based shaping of the tracking term (Ng, Harada & Russell 1999), part of the scene
+    # reward: F = gamma_a * Phi(s') - Phi(s), Phi = -|d - d_target| / approach_scale_m. It pays
+    # for closing the distance from far away, where r_track is nearly flat, and leaves the optimal
+    # policy of a learner that discounts with approach_gamma unchanged. docs/learning.md measures it.
+    coordination_range_m: float | None = Field(
+        None, gt=0.0, description="r_vel and r_form count only within this distance of the AUV's target (None: everywhere)")
+    w_approach: float = Field(1.0, ge=0.0, description="weight of the approach shaping (0: off)")
+    approach_to: Literal["ring", "slot"] = Field(
+        "ring", description="Phi's distance: to the ring around the target (|d - d_target|) or to the AUV's ring slot point")
+    approach_scale_m: float = Field(10.0, gt=0.0, description="metres of |d - d_target| per unit of potential")
+    approach_gamma: float = Field(0.99, gt=0.0, le=1.0, description="discount of the shaping; the learner's gamma")
 
     @model_validator(mode="after")
     def _spacing(self) -> "RewardConfig":

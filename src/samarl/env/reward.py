@@ -3,7 +3,7 @@
 Each function takes batched tensors ([B, N, ...]) and returns [B, N]; the weights are applied in
 `compute_reward`, which also forms the scene / general split:
 
-    scene   = w_track * r_track + w_vel * r_vel
+    scene   = w_track * r_track + w_vel * r_vel + w_approach * r_approach
     general = w_form * r_form + w_smooth * r_smooth + w_safety * r_safety
     total   = scene + general
 """
@@ -18,12 +18,26 @@ import torch
 from samarl.env.config import RewardConfig
 from samarl.world.tensorops import as_float, batch_last, gt, lt
 
-COMPONENTS = ("track", "form", "smooth", "vel", "safety")
+COMPONENTS = ("track", "form", "smooth", "vel", "safety", "approach")
 
 
 def tracking_reward(dist_m: torch.Tensor, d_target: float) -> torch.Tensor:
     """r_track = d_target / (d_target + |d_ij - d_target|): 1 on the ring, 1/2 one ring radius off."""
     return d_target / (d_target + (dist_m - d_target).abs())
+
+
+def approach_potential(off_m: torch.Tensor, scale_m: float) -> torch.Tensor:
+    """Phi = -off / scale: 0 on the goal, -1 per `scale_m` metres off it. `off_m` is |d_ij - d_target|
+    (the ring around the target) or the distance to the AUV's ring slot point (`approach_to`)."""
+    return -off_m / scale_m
+
+
+def approach_shaping(off_before_m: torch.Tensor, off_m: torch.Tensor, cfg: RewardConfig) -> torch.Tensor:
+    """r_approach = gamma_a Phi(s') - Phi(s) (Ng, Harada & Russell 1999): potential-based, so the
+    optimal policy of a learner discounting with gamma_a is the one without it. `off_before_m` is
+    the distance at the start of the step with the assignment then in force, `off_m` at its end."""
+    scale = cfg.approach_scale_m
+    return cfg.approach_gamma * approach_potential(off_m, scale) - approach_potential(off_before_m, scale)
 
 
 def formation_reward(
@@ -78,6 +92,8 @@ class Reward:
 def compute_reward(
     *,
     dist_m: torch.Tensor,
+    approach_before_m: torch.Tensor,
+    approach_m: torch.Tensor,
     pair_dist: torch.Tensor,
     same_target: torch.Tensor,
     teammates: torch.Tensor,
@@ -98,9 +114,15 @@ def compute_reward(
         "smooth": smoothness_reward(vel, prev_vel, a_max, dt),
         "vel": velocity_reward(vel, target_vel, v_max),
         "safety": safety_reward(collided),
+        "approach": approach_shaping(approach_before_m, approach_m, cfg),
     }
     live = as_float(alive)
     comp = {k: v * live for k, v in comp.items()}
-    scene = cfg.w_track * comp["track"] + cfg.w_vel * comp["vel"]
+    if cfg.coordination_range_m is not None:
+        # Velocity consistency and formation are the encirclement's terms: an AUV still closing in is
+        # not paid to match the target's velocity or its teammates' spacing.
+        near = as_float(dist_m <= cfg.coordination_range_m)
+        comp["vel"], comp["form"] = comp["vel"] * near, comp["form"] * near
+    scene = cfg.w_track * comp["track"] + cfg.w_vel * comp["vel"] + cfg.w_approach * comp["approach"]
     general = cfg.w_form * comp["form"] + cfg.w_smooth * comp["smooth"] + cfg.w_safety * comp["safety"]
     return Reward(total=scene + general, scene=scene, general=general, components=comp)

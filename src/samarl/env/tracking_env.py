@@ -427,6 +427,7 @@ class TrackingEnv:
             if bool(due.any()):
                 self.fail_agents(torch.nonzero(due).squeeze(-1), self._failed)
         actions = actions.clamp(-1.0, 1.0) * self.alive.unsqueeze(-1)
+        approach_before = self._approach_distance()  # the approach shaping's Phi(s), with the assignment in force
 
         # Execution layer: setpoints -> PID -> thrust/torque -> dynamics with the current (SPEC §4).
         current = self.current
@@ -478,7 +479,7 @@ class TrackingEnv:
         group = reverse_dims(same.sum(0) + 1.0)  # [B, N]
         tgt_vel = torch.gather(self.targets.vel, 1, self.assignment.unsqueeze(-1).expand(-1, -1, 3))
         reward = compute_reward(
-            dist_m=dist, pair_dist=reverse_dims(pair), same_target=reverse_dims(same),
+            dist_m=dist, approach_before_m=approach_before, approach_m=self._approach_distance(dist), pair_dist=reverse_dims(pair), same_target=reverse_dims(same),
             teammates=reverse_dims(live_pair), group_size=group,
             vel=self.auv.vel_ground, prev_vel=self.prev_vel, target_vel=tgt_vel, collided=collisions.any,
             alive=self.alive, cfg=cfg.reward, v_max=self.v_max, a_max=cfg.world.auv.max_accel_m_s2, dt=self.dt,
@@ -617,6 +618,18 @@ class TrackingEnv:
     def _dist_to_target(self) -> torch.Tensor:
         tgt = torch.gather(self.targets.pos, 1, self.assignment.unsqueeze(-1).expand(-1, -1, 3))
         return (self.auv.pos - tgt).norm(dim=-1)  # [B, N]
+
+    def _approach_distance(self, dist: torch.Tensor | None = None) -> torch.Tensor:
+        """The distance the approach shaping's potential reads, [B, N]: |d - d_target| to the ring
+        around the assigned target, or (`approach_to = "slot"`) to the AUV's ring slot point around
+        the target's true position. `dist`: the distances to the targets, if known."""
+        d_target = self.cfg.reward.d_target_m
+        if self.cfg.reward.approach_to == "ring":
+            return ((self._dist_to_target() if dist is None else dist) - d_target).abs()
+        angle = self._slot_angle()
+        tgt = torch.gather(self.targets.pos, 1, self.assignment.unsqueeze(-1).expand(-1, -1, 3))
+        offset = torch.stack([torch.cos(angle), torch.sin(angle), torch.zeros_like(angle)], -1).mul_(d_target)
+        return (self.auv.pos - tgt - offset).norm(dim=-1)
 
     def _wall_offsets(self, pos: torch.Tensor) -> torch.Tensor:
         """Signed distance to the nearer x and y walls (positive inside), [B, N, 2]: half - x for

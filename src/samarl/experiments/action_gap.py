@@ -23,7 +23,7 @@ the scripted one.
     python -m samarl.experiments.action_gap                       # 4v2-calm, hold 1, 5 and 20 steps
     python -m samarl.experiments.action_gap --preset 12v4-calm --seeds 0,1,2
 
-This is a diagnostic (docs/sa-marl.md, "Why the critic cannot rank"); nothing in training uses it.
+This is a diagnostic (docs/sa-marl-offpolicy.md, "Why the critic cannot rank"); nothing in training uses it.
 """
 
 from __future__ import annotations

@@ -1,11 +1,13 @@
 """The main job, `samarl demo`: train SA-MARL for a few minutes, compare it, draw it.
 
-1. train SA-MARL on the preset (default `4v2-calm`) with two seeds side by side, one per core,
-   through the local sweep backend: the demo directory *is* a sweep directory,
+1. train SA-MARL from scratch on the preset (default `4v2-calm`, 1024 worlds per seed) with two
+   seeds side by side, one per core, through the local sweep backend, printing each run's steps,
+   latest evaluation accuracy and time left: the demo directory *is* a sweep directory,
    OUT/samarl/PRESET/seedS/, so every later command (`samarl eval`, `view`, `report`) reads it;
-2. the final evaluation of each seed (SPEC §10: deterministic policy, `episodes` worlds from
-   seeds disjoint from training) and the same for the scripted controller and a uniform random
-   policy on the worlds of seed 0, written to OUT/_reference/POLICY/PRESET/;
+2. the final evaluation of each seed (deterministic policy, `episodes` worlds from seeds disjoint
+   from training) and the same for the scripted controller, a uniform random policy and, on
+   4v2-calm, the SA-MARL policy shipped in the package (trained longer by the same command, see
+   `shipped_policy`), on the worlds of seed 0, written to OUT/_reference/POLICY/PRESET/;
 3. the report of the directory (figures and results.md, samarl.experiments.report), a
    convergence figure of the one preset, and two interactive 3-D replays: SA-MARL's first
    evaluation episode and the scripted controller's on the same world.
@@ -17,27 +19,45 @@ killed demo continues where it stopped.
 from __future__ import annotations
 
 import os
+import shutil
+from importlib import resources
 from pathlib import Path
 from typing import Any, Callable, Mapping
 
 import numpy as np
 
+from samarl.env.config import ScenarioConfig
 from samarl.env.factory import resolve_config
 from samarl.experiments import report as report_mod
-from samarl.experiments.final_eval import evaluate_baseline, final_eval_seed, metric_arrays, write_episode_replay
+from samarl.experiments.defaults import DEMO_ALGO, DEMO_NUM_ENVS, DEMO_SEEDS, DEMO_STEPS
+from samarl.experiments.final_eval import (
+    evaluate_baseline, evaluate_run, final_eval_seed, metric_arrays, write_episode_replay,
+)
 from samarl.experiments.runs import EVAL_FINAL, read_json
 from samarl.experiments.stats import mean_ci
 from samarl.experiments.sweep import load_grid, sweep
 from samarl.viz import figures
 
-DEMO_ALGO = "samarl"
-DEMO_STEPS = 40_000
-"""Environment steps per seed: 100 episodes of 400 steps; about 2-3 minutes per seed on a free core."""
-DEMO_SEEDS = (0, 1)
 SHOWN = tuple(m for m in report_mod.METRICS if m[0] in ("accuracy", "coverage", "distance_error_m", "collisions")) + (
     ("return", "return", 1),
 )
 """(metric, title, decimals) of the demo's comparison: the report's columns that say how well it tracks."""
+
+
+SHIPPED = "samarl-shipped"
+"""The reference name of the SA-MARL policy shipped in the package (samarl/pretrained/)."""
+
+
+def shipped_policy(cfg: ScenarioConfig) -> Path | None:
+    """The SA-MARL policy shipped for this scenario (a policy-only run directory), or None: one is
+    shipped for 4v2-calm, trained by `samarl train --algo samarl --preset 4v2-calm --steps 8000000
+    --num-envs 1024` and exported with `samarl export`; it serves only the scenario it was trained on."""
+    path = Path(str(resources.files("samarl") / "pretrained" / f"samarl-{cfg.name}"))
+    if not (path / "checkpoint.pt").exists():
+        return None
+    if read_json(path / "scenario.json") != cfg.model_dump(mode="json"):
+        return None
+    return path
 
 
 def _pooled(records: list[dict[str, Any]], key: str) -> np.ndarray:
@@ -47,7 +67,8 @@ def _pooled(records: list[dict[str, Any]], key: str) -> np.ndarray:
 def comparison_table(learned: list[dict[str, Any]], references: Mapping[str, dict[str, Any]]) -> str:
     """Markdown: each metric's mean and 95 % interval over evaluation episodes (SA-MARL's episodes of
     every seed pooled)."""
-    columns = {"SA-MARL": learned, **{name: [rec] for name, rec in references.items()}}
+    columns = {"SA-MARL": learned, **{("SA-MARL shipped" if name == SHIPPED else name): [rec]
+                                       for name, rec in references.items()}}
     header = "| metric | " + " | ".join(columns) + " |"
     lines = [header, "|---|" + "---|" * len(columns)]
     for key, title, decimals in SHOWN:
@@ -65,7 +86,7 @@ def run_demo(
     preset: str = "4v2-calm",
     steps: int = DEMO_STEPS,
     seeds: tuple[int, ...] = DEMO_SEEDS,
-    num_envs: int = 16,
+    num_envs: int = DEMO_NUM_ENVS,
     episodes: int = 20,
     scenario_overrides: Mapping[str, Any] | None = None,
     workers: int | None = None,
@@ -78,9 +99,8 @@ def run_demo(
     cfg = resolve_config(preset, overrides)
     grid = load_grid(
         algos=[DEMO_ALGO], presets=[preset], seeds=list(seeds), steps=steps, num_envs=num_envs,
-        eval_episodes=episodes, scenario_set=overrides, algo_set={"buffer_size": max(steps, 1_000)},
-        trainer_set={"warmup_steps": min(2_000, steps // 8), "eval_interval": max(steps // 4, num_envs),
-                     "checkpoint_interval": max(steps // 4, num_envs)},
+        eval_episodes=episodes, scenario_set=overrides,
+        trainer_set={"eval_interval": max(steps // 8, num_envs), "checkpoint_interval": max(steps // 4, num_envs)},
     )
     log(f"training SA-MARL on {cfg.name}: {len(seeds)} seeds x {steps} env steps ({num_envs} worlds each)")
     result = sweep(grid, out, workers=workers if workers is not None else len(seeds), progress=progress, log=log)
@@ -88,6 +108,15 @@ def run_demo(
         raise RuntimeError("the demo's training failed:\n" + "\n".join(o.error or o.run for o in result.failed))
 
     references = {}
+    shipped = shipped_policy(cfg)
+    if shipped is not None:
+        ref_dir = out / report_mod.REFERENCE_DIR / SHIPPED / cfg.name
+        if not (ref_dir / EVAL_FINAL).exists():
+            shutil.copytree(shipped, ref_dir, dirs_exist_ok=True)
+            log(f"evaluating the shipped SA-MARL policy ({read_json(ref_dir / 'run.json')['exported_from']['env_steps']:,} "
+                f"env steps of training) on the same worlds")
+            evaluate_run(ref_dir, episodes=episodes, seed=final_eval_seed(seeds[0]), progress=progress)
+        references[SHIPPED] = read_json(ref_dir / EVAL_FINAL)
     for policy in ("scripted", "random"):
         ref_dir = out / report_mod.REFERENCE_DIR / policy / cfg.name
         if (ref_dir / EVAL_FINAL).exists():
@@ -109,4 +138,4 @@ def run_demo(
     return {"table": table, "written": written, "runs": [str(d) for d in run_dirs]}
 
 
-__all__ = ["run_demo", "comparison_table", "DEMO_STEPS", "DEMO_SEEDS", "DEMO_ALGO"]
+__all__ = ["run_demo", "comparison_table", "DEMO_STEPS", "DEMO_NUM_ENVS", "DEMO_SEEDS", "DEMO_ALGO"]

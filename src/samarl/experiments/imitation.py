@@ -16,7 +16,7 @@ If the imitating actor tracks close to the scripted controller, the observation 
 tracking needs and the actor can represent it: what a reinforcement learner lacks at a short budget
 is the learning signal and the steps, not information or capacity. With `critic_warmup_steps` /
 `finetune_steps` the imitating algorithm then goes on with its own updates (`finetune`), which
-shows whether those updates keep a policy that tracks (docs/sa-marl.md: on 4v2-calm they do not).
+shows whether those updates keep a policy that tracks (docs/sa-marl-offpolicy.md: on 4v2-calm they do not).
 This is a diagnostic, not a training method of the package: no algorithm is pretrained with it.
 
     python -m samarl.experiments.imitation --algo samarl --preset 4v2-calm --seeds 0,1,2
@@ -83,8 +83,15 @@ def _has_replay(algo_name: str) -> bool:
 def actor_only(algo_name: str, buffer_rows: int = 1) -> dict[str, Any]:
     """Configuration overrides for an algorithm built for its actor: a replay buffer of
     `buffer_rows` rows where the algorithm has one (one when it is not used; the default 10^6 rows
-    would allocate gigabytes). Nothing else differs from the algorithm's default configuration."""
-    return {"buffer_size": buffer_rows} if _has_replay(algo_name) else {}
+    would allocate gigabytes). The actors of the batched on-policy core (SA-MARL, MAPPO) read their
+    observations through running statistics that only collection updates: the imitator builds them
+    without that normalisation, so the actor it fits is the one that acts. Nothing else differs from
+    the algorithm's default configuration."""
+    if _has_replay(algo_name):
+        return {"buffer_size": buffer_rows}
+    if "normalize_observations" in algorithm_class(algo_name).config_class.model_fields:
+        return {"normalize_observations": False}
+    return {}
 
 
 def check_finetune(algo_name: str, config: "ImitationConfig") -> None:

@@ -27,6 +27,21 @@ from samarl.env.mpe import make_mpe_env
 
 EVAL_SEED_OFFSET = 10_000
 
+PAPER_SETTINGS: dict[str, dict] = {
+    # MAPPO's configuration file holds the tracking task's settings (thousands of worlds); on MPE the
+    # check runs the authors' simple_spread settings (marlbenchmark/on-policy, train_mpe_spread.sh and
+    # config.py defaults): 10 PPO epochs of one minibatch, rollouts of 25 steps (one episode), Adam
+    # 7e-4 without annealing, gradient clip 10, 64-unit ReLU layers, entropy 0.01, no observation or
+    # reward normalisation (value normalisation and the clipped value loss on, as in the paper).
+    "mappo": {
+        "rollout_length": 25, "ppo_epochs": 10, "num_minibatches": 1, "entropy_coef": 0.01,
+        "actor_lr": 7e-4, "critic_lr": 7e-4, "anneal_lr": False, "max_grad_norm": 10.0,
+        "hidden": [64, 64], "critic_hidden": [64, 64], "activation": "relu",
+        "normalize_observations": False, "normalize_rewards": False,
+    },
+}
+"""Settings of the authors' MPE runs for algorithms whose configuration file is tuned for the tracking task."""
+
 
 class UniformPolicy:
     """a ~ U[-1, 1]^A, from its own generator: the reference every learner must beat."""
@@ -56,7 +71,8 @@ def run_seed(
     eval_env = make_mpe_env("simple_spread_v3", num_envs=10, seed=EVAL_SEED_OFFSET + seed)
     # off-policy algorithms keep every transition; on-policy ones (MAPPO, MA-A3C) have no replay
     replay = {"buffer_size": env_steps} if "buffer_size" in algorithm_class(algorithm).config_class.model_fields else {}
-    algo = make_algorithm(algorithm, env.spec, {**replay, **(overrides or {})}, seed=seed)
+    algo = make_algorithm(algorithm, env.spec, {**replay, **PAPER_SETTINGS.get(algorithm, {}), **(overrides or {})},
+                          seed=seed)
     cfg = TrainerConfig(
         total_env_steps=env_steps, num_envs=num_envs, warmup_steps=warmup, updates_per_step=updates_per_step,
         eval_interval=eval_interval, eval_episodes=eval_episodes, checkpoint_interval=0, seed=seed,

@@ -87,6 +87,44 @@ def training_seed(run_dir: str | os.PathLike) -> int:
     return int(read_json(Path(run_dir) / RUN_JSON)["trainer"]["seed"])
 
 
+POLICY_FORMAT = "samarl-policy-1"
+"""The `format` of a policy checkpoint (`export_policy`): networks and normalisers only."""
+
+
+def export_policy(run_dir: str | os.PathLike, out_dir: str | os.PathLike) -> Path:
+    """Write the policy of a trained run to `out_dir` as a run directory of its own (run.json,
+    scenario.json, checkpoint.pt) that `samarl eval` and `view` read like the run itself.
+
+    Its checkpoint.pt holds only tensors and plain data (the algorithm's networks and normalisers,
+    the env steps it was trained for): no optimiser, replay, environment or generator state, so it
+    is small (kilobytes) and loads with `torch.load(..., weights_only=True)`, which cannot run
+    code. It cannot resume training; the run directory it came from can."""
+    run_dir, out_dir = Path(run_dir), Path(out_dir)
+    algo, env_steps = load_policy(run_dir)
+    modules = {attr: {k: v.detach().cpu().clone() for k, v in getattr(algo, attr).state_dict().items()}
+               for attr in algo.checkpointed if isinstance(getattr(algo, attr), nn.Module)}
+    out_dir.mkdir(parents=True, exist_ok=True)
+    meta = read_json(run_dir / RUN_JSON)
+    meta["policy_only"] = True
+    meta["exported_from"] = {"env_steps": env_steps, "eval": _last_eval(run_dir)}
+    write_json_atomic(out_dir / RUN_JSON, meta)
+    write_json_atomic(out_dir / SCENARIO_JSON, read_json(run_dir / SCENARIO_JSON))
+    payload = {"format": POLICY_FORMAT, "counters": {"env_steps": env_steps},
+               "algo": {"name": algo.name, "modules": modules}}
+    tmp = out_dir / (CHECKPOINT + ".tmp")
+    torch.save(payload, tmp)
+    os.replace(tmp, out_dir / CHECKPOINT)
+    return out_dir
+
+
+def _last_eval(run_dir: Path) -> dict[str, Any] | None:
+    path = run_dir / "eval.jsonl"
+    if not path.exists():
+        return None
+    lines = [line for line in path.read_text().splitlines() if line.strip()]
+    return json.loads(lines[-1]) if lines else None
+
+
 def load_policy(run_dir: str | os.PathLike, device: torch.device | str = "cpu") -> tuple[Algorithm, int]:
     """The trained algorithm of a run, ready to `act`, and the env steps of its checkpoint.
 
@@ -99,10 +137,16 @@ def load_policy(run_dir: str | os.PathLike, device: torch.device | str = "cpu") 
     path = run_dir / CHECKPOINT
     if not path.exists():
         raise RunError(f"{path} does not exist: the run has not saved a checkpoint yet (train it first)")
-    # The checkpoint holds numpy arrays and generator states, so it is not weights-only;
-    # it is a file the trainer wrote.
-    payload = torch.load(path, map_location="cpu", weights_only=False, mmap=True)
-    if payload["format"] != CHECKPOINT_FORMAT:
+    if meta.get("policy_only"):
+        # An exported policy holds only tensors and plain data: loaded weights-only, it cannot run code.
+        payload = torch.load(path, map_location="cpu", weights_only=True)
+        if payload.get("format") != POLICY_FORMAT:
+            raise RunError(f"{path} is not a policy checkpoint ({POLICY_FORMAT}); export one with `samarl export`")
+    else:
+        # A training checkpoint holds numpy arrays and generator states, so it is not weights-only;
+        # it is a file the trainer wrote.
+        payload = torch.load(path, map_location="cpu", weights_only=False, mmap=True)
+    if not meta.get("policy_only") and payload["format"] != CHECKPOINT_FORMAT:
         raise RunError(f"{path} has checkpoint format {payload['format']}, this version reads {CHECKPOINT_FORMAT}")
     spec = EnvSpec(**meta["env_spec"])
     algo = make_algorithm(meta["algorithm"], spec, meta["algorithm_config"], device=device, seed=int(meta["trainer"]["seed"]))
@@ -119,5 +163,5 @@ def load_policy(run_dir: str | os.PathLike, device: torch.device | str = "cpu") 
 __all__ = [
     "RUN_JSON", "SCENARIO_JSON", "CHECKPOINT", "EVAL_FINAL", "TRAJECTORIES", "RunError",
     "finite_or_none", "write_json_atomic", "write_npz_atomic", "read_json", "read_scenario",
-    "training_seed", "load_policy",
+    "training_seed", "load_policy", "export_policy", "POLICY_FORMAT",
 ]

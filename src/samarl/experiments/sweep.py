@@ -22,6 +22,7 @@ tasks (samarl.experiments.ray_backend). Both write the same layout.
 from __future__ import annotations
 
 import dataclasses
+import json
 import multiprocessing as mp
 import os
 import shutil
@@ -303,9 +304,11 @@ def _worker_main(spec: RunSpec, conn: Connection) -> None:
     conn.close()
 
 
-def run_local(specs: list[RunSpec], report: Callable[[RunOutcome], None], *, workers: int) -> None:
-    """Each run in a process of its own, at most `workers` CPUs busy; `report` gets each outcome.
-    A process that dies without reporting (killed, out of memory) is a failed run."""
+def run_local(specs: list[RunSpec], report: Callable[[RunOutcome], None], *, workers: int,
+              tick: Callable[[list[RunSpec]], None] | None = None, tick_s: float = 30.0) -> None:
+    """Each run in a process of its own, at most `workers` CPUs busy; `report` gets each outcome,
+    `tick` the runs in progress every `tick_s` seconds. A process that dies without reporting
+    (killed, out of memory) is a failed run."""
     context = _process_context()
     pending = list(specs)
     running: dict[Connection, tuple[Any, RunSpec, float]] = {}
@@ -320,7 +323,10 @@ def run_local(specs: list[RunSpec], report: Callable[[RunOutcome], None], *, wor
                 sender.close()  # the child holds the other end: EOF here when it dies
                 running[receiver] = (process, spec, time.perf_counter())
                 busy += min(spec.cpus, workers)
-            for receiver in wait(list(running)):
+            ready = wait(list(running), timeout=tick_s if tick is not None else None)
+            if not ready and tick is not None:
+                tick([spec for _, spec, _ in running.values()])
+            for receiver in ready:
                 process, spec, started = running.pop(receiver)
                 busy -= min(spec.cpus, workers)
                 try:
@@ -336,6 +342,24 @@ def run_local(specs: list[RunSpec], report: Callable[[RunOutcome], None], *, wor
         for process, _, _ in running.values():  # interrupted: the runs resume from their checkpoints
             process.terminate()
             process.join()
+
+
+def progress_line(spec: RunSpec) -> str:
+    """One line on a run in progress, from the progress.json its trainer writes: steps done, the
+    latest evaluation's accuracy, the time left at the current rate."""
+    path = Path(spec.run_dir) / "progress.json"
+    try:
+        p = json.loads(path.read_text())
+    except (OSError, ValueError):
+        return f"  {spec.name}: starting"
+    done, total, rate = p["env_steps"], p["total_env_steps"], p.get("env_steps_per_s")
+    text = f"  {spec.name}: {done:,}/{total:,} env steps ({100 * done / max(total, 1):.0f} %)"
+    latest = p.get("last_eval") or {}
+    if "accuracy_mean" in latest:
+        text += f", accuracy {latest['accuracy_mean']:.3f} at {latest['env_step']:,}"
+    if rate:
+        text += f", about {max(total - done, 0) / rate / 60:.1f} min of training left"
+    return text
 
 
 # ---------------------------------------------------------------------------- the sweep
@@ -441,7 +465,8 @@ def sweep(
 
     try:
         if todo and backend == "local":
-            run_local(todo, report, workers=workers)
+            run_local(todo, report, workers=workers, tick=(lambda runs: [log(progress_line(r)) for r in runs])
+                      if progress else None)
         elif todo:
             from samarl.experiments.ray_backend import run_ray
 

@@ -71,3 +71,12 @@ class SelfCollecting(Protocol):
         learn from them. `env` is the trainer's environment, a template for the algorithm's own
         environments where it has no factory of its own."""
         ...
+
+
+@runtime_checkable
+class Scheduled(Protocol):
+    """An algorithm whose settings follow the run's progress (PPO's annealed learning rate)."""
+
+    def set_progress(self, fraction: float) -> None:
+        """`fraction` of the trainer's environment-step budget is done, in [0, 1]."""
+        ...

@@ -50,12 +50,14 @@ from pydantic import Field
 from torch.utils.tensorboard import SummaryWriter
 from tqdm import tqdm
 
-from samarl.algos.core.algorithm import Algorithm, SelfCollecting
+from samarl.algos.core.algorithm import Algorithm, Scheduled, SelfCollecting
 from samarl.algos.core.seeding import derive_seed, global_rng_state, make_generator, set_global_rng_state
 from samarl.configbase import StrictModel
 from samarl.env.spec import BatchedMultiAgentEnv, StepResult
 
 CHECKPOINT_FORMAT = 1
+PROGRESS_EVERY_S = 10.0
+"""Seconds between rewrites of run_dir/progress.json (and at every evaluation and at the end)."""
 
 Evaluate = Callable[[Algorithm, int], Mapping[str, float]]
 """evaluate(algo, episodes) -> scalar metrics, with the deterministic policy."""
@@ -179,6 +181,10 @@ class Trainer:
         np.random.seed(config.seed % 2**32)
         torch.manual_seed(config.seed)
         self.env_steps = self.updates = self.episodes = 0
+        self.wall_s = 0.0  # seconds of train() before this call's start, over every sitting of the run
+        self._wall_start: float | None = None
+        self._sitting_steps = 0  # env steps at the start of this sitting
+        self._progress_written = -math.inf
         self.update_credit = 0.0
         self.next_eval = config.eval_interval or math.inf
         self.next_checkpoint = config.checkpoint_interval or math.inf
@@ -210,13 +216,20 @@ class Trainer:
         with open(self.run_dir / name, "a") as fh:
             fh.write(json.dumps(record) + "\n")
 
-    def _log_episode(self, record: dict[str, float]) -> None:
-        self.episodes += 1
-        record = {"env_step": self.env_steps, "episode": self.episodes, **record}
-        self._append_jsonl("episodes.jsonl", record)
-        for key, value in record.items():
+    def _log_episodes(self, records: list[dict[str, float]]) -> None:
+        """One line per episode in episodes.jsonl; their means in TensorBoard (with thousands of worlds,
+        episodes end by the thousand in one step)."""
+        if not records:
+            return
+        lines = []
+        for record in records:
+            self.episodes += 1
+            lines.append(json.dumps({"env_step": self.env_steps, "episode": self.episodes, **record}))
+        with open(self.run_dir / "episodes.jsonl", "a") as fh:
+            fh.write("\n".join(lines) + "\n")
+        for key in records[0]:
             if key.startswith("return") or key == "length":
-                self.writer.add_scalar(f"train/episode_{key}", value, self.env_steps)
+                self.writer.add_scalar(f"train/episode_{key}", float(np.mean([r[key] for r in records])), self.env_steps)
 
     def _log_updates(self) -> None:
         if self._update_count:
@@ -229,10 +242,14 @@ class Trainer:
         if self.evaluate is None:
             return
         metrics = dict(self.evaluate(self.algo, self.config.eval_episodes))
-        self.last_eval = {"env_step": self.env_steps, **metrics}
+        self.last_eval = {"env_step": self.env_steps, "wall_s": round(self.wall_seconds(), 2), **metrics}
         self._append_jsonl("eval.jsonl", self.last_eval)
         for key, value in metrics.items():
             self.writer.add_scalar(f"eval/{key}", value, self.env_steps)
+
+    def wall_seconds(self) -> float:
+        """Wall-clock seconds the run has trained, evaluations included, summed over resumed sittings."""
+        return self.wall_s + (time.perf_counter() - self._wall_start if self._wall_start is not None else 0.0)
 
     # ---------------------------------------------------------------- the loop
 
@@ -249,8 +266,7 @@ class Trainer:
         horizon = min(self.config.total_env_steps, self.next_eval, self.next_checkpoint)
         collected = self.algo.collect(self.env, max(1, int(horizon - self.env_steps)))
         self.env_steps += collected.env_steps
-        for record in collected.episodes:
-            self._log_episode(record)
+        self._log_episodes(collected.episodes)
         for key, value in collected.metrics.items():
             self._update_sums[key] = self._update_sums.get(key, 0.0) + float(value)
         self._update_count += 1
@@ -269,9 +285,10 @@ class Trainer:
         algo.record(before, actions, after)
         self.current = after
         self.env_steps += env.num_envs
-        for record in self.tracker.step(after):
-            self._log_episode(record)
+        self._log_episodes(self.tracker.step(after))
         if self.env_steps >= cfg.warmup_steps and algo.ready():
+            if isinstance(algo, Scheduled):
+                algo.set_progress(self.env_steps / cfg.total_env_steps)
             self.update_credit += cfg.updates_per_step
             while self.update_credit >= 1.0:
                 self.update_credit -= 1.0
@@ -280,14 +297,31 @@ class Trainer:
                 self._update_count += 1
                 self.updates += 1
 
+    def _write_progress(self) -> None:
+        """run_dir/progress.json, for whoever watches the run (the sweep's progress lines): steps done
+        and planned, wall time, the rate of this sitting, the latest evaluation. Written atomically."""
+        now = time.perf_counter()
+        self._progress_written = now
+        sitting_s = now - self._wall_start if self._wall_start is not None else 0.0
+        rate = (self.env_steps - self._sitting_steps) / sitting_s if sitting_s > 0 else None
+        latest = {k: self.last_eval[k] for k in ("env_step", "wall_s", "accuracy_mean", "return_mean") if k in self.last_eval}
+        payload = {"env_steps": self.env_steps, "total_env_steps": self.config.total_env_steps,
+                   "wall_s": round(self.wall_seconds(), 2), "env_steps_per_s": rate, "last_eval": latest}
+        tmp = self.run_dir / "progress.json.tmp"
+        tmp.write_text(json.dumps(payload))
+        os.replace(tmp, self.run_dir / "progress.json")
+
     def _periodic(self) -> None:
         cfg = self.config
+        if time.perf_counter() - self._progress_written >= PROGRESS_EVERY_S:
+            self._write_progress()
         if self.env_steps >= self.next_log:
             self._log_updates()
             self.next_log += cfg.log_interval
         if self.env_steps >= self.next_eval:
             self._run_evaluation()
             self.next_eval += cfg.eval_interval
+            self._write_progress()
         if self.env_steps >= self.next_checkpoint:
             self.save_checkpoint()
             self.next_checkpoint += cfg.checkpoint_interval
@@ -300,6 +334,7 @@ class Trainer:
             self.algo.restart_episodes()
         bar = tqdm(total=cfg.total_env_steps, initial=self.env_steps, unit="step", disable=not cfg.progress, dynamic_ncols=True)
         start_steps, start_time = self.env_steps, time.perf_counter()
+        self._wall_start, self._sitting_steps = start_time, self.env_steps
         iteration = 0
         while self.env_steps < cfg.total_env_steps:
             done_before = self.env_steps
@@ -313,6 +348,8 @@ class Trainer:
         if self.last_eval.get("env_step") != self.env_steps:
             self._run_evaluation()
         self.save_checkpoint()
+        self._write_progress()
+        self.wall_s, self._wall_start = self.wall_seconds(), None
         self.writer.add_scalar("time/env_steps_per_s", (self.env_steps - start_steps) / max(elapsed, 1e-9), self.env_steps)
         self.writer.flush()
         return {
@@ -343,6 +380,7 @@ class Trainer:
                 "next_eval": self.next_eval,
                 "next_checkpoint": self.next_checkpoint,
                 "next_log": self.next_log,
+                "wall_s": self.wall_seconds(),
             },
             "update_sums": (self._update_sums, self._update_count),
             "last_eval": self.last_eval,
@@ -388,6 +426,7 @@ class Trainer:
         counters = payload["counters"]
         trainer.env_steps, trainer.updates, trainer.episodes = counters["env_steps"], counters["updates"], counters["episodes"]
         trainer.update_credit = counters["update_credit"]
+        trainer.wall_s = counters.get("wall_s", 0.0)  # absent from checkpoints written before it was kept
         trainer.next_eval, trainer.next_checkpoint, trainer.next_log = (
             counters["next_eval"], counters["next_checkpoint"], counters["next_log"])
         trainer._update_sums, trainer._update_count = payload["update_sums"]
