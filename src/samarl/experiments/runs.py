@@ -106,6 +106,7 @@ def export_policy(run_dir: str | os.PathLike, out_dir: str | os.PathLike) -> Pat
     out_dir.mkdir(parents=True, exist_ok=True)
     meta = read_json(run_dir / RUN_JSON)
     meta["policy_only"] = True
+    meta["trainer"] = {**meta["trainer"], "run_dir": out_dir.name}  # where it now is, not where it trained
     meta["exported_from"] = {"env_steps": env_steps, "eval": _last_eval(run_dir)}
     write_json_atomic(out_dir / RUN_JSON, meta)
     write_json_atomic(out_dir / SCENARIO_JSON, read_json(run_dir / SCENARIO_JSON))
