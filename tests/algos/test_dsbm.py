@@ -9,6 +9,7 @@ from samarl.algos.core.synthetic import SyntheticEnv
 from samarl.algos.dsbm import DSBM, SwitchingResampler
 from samarl.algos.registry import algorithm_config, make_algorithm
 from samarl.env.spec import StepResult
+from stepping import collect
 from test_maac import SMALL_ATTENTION, critic_inputs, snapshot
 from test_maddpg import SPEC, filled
 
@@ -17,13 +18,7 @@ SMALL_DSBM = {**SMALL_ATTENTION, "progress_window": 8, "shaping_steps": 200}
 
 def record_steps(algo, steps, seed=0):
     env = SyntheticEnv(SPEC, num_envs=4, seed=seed)
-    before = env.reset()
-    for _ in range(steps):
-        actions = algo.act(before.obs, before.state, deterministic=False)
-        after = env.step(actions)
-        algo.record(before, actions, after)
-        before = after
-    return before
+    return collect(algo, env, steps)
 
 
 def test_one_update_changes_parameters_and_reports_finite_losses_and_the_switches():

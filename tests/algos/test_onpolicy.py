@@ -16,6 +16,7 @@ from samarl.algos.mappo import value_input
 from samarl.algos.registry import algorithm_config, make_algorithm
 from samarl.env.config import ConfigError
 from samarl.env.spec import EnvSpec
+from stepping import collect
 
 SPEC = EnvSpec(n_agents=3, obs_dim=6, state_dim=10, act_dim=2, n_scenes=4, episode_limit=5)
 SMALL = {"rollout_length": 8, "hidden": [32, 32], "ppo_epochs": 2, "num_minibatches": 2}
@@ -27,12 +28,7 @@ ALGOS = ("mappo", "samarl")
 def filled(name="mappo", steps=8, seed=0, overrides=None, env=None):
     algo = make_algorithm(name, SPEC, overrides if overrides is not None else SMALL_OF[name], seed=seed)
     env = env or SyntheticEnv(SPEC, num_envs=4, seed=seed)
-    before = env.reset()
-    for _ in range(steps):
-        actions = algo.act(before.obs, before.state, deterministic=False)
-        after = env.step(actions)
-        algo.record(before, actions, after)
-        before = after
+    before = collect(algo, env, steps)
     return algo, before
 
 

@@ -9,6 +9,7 @@ from samarl.algos.registry import algorithm_config, make_algorithm
 from samarl.algos.samarl import GENERAL, SAMARL, SCENE, read_paths
 from samarl.env.config import ConfigError
 from samarl.env.spec import EnvSpec
+from stepping import collect
 
 SPEC = EnvSpec(n_agents=3, obs_dim=6, state_dim=10, act_dim=2, n_scenes=4, episode_limit=5)
 SMALL = {"batch_size": 32, "buffer_size": 500, "hidden": [32, 32], "latent_dim": 16, "encoder_hidden": [32],
@@ -18,12 +19,7 @@ SMALL = {"batch_size": 32, "buffer_size": 500, "hidden": [32, 32], "latent_dim":
 def filled(overrides=None, spec=SPEC, steps=20, seed=0):
     algo = make_algorithm("samarl_offpolicy", spec, {**SMALL, **(overrides or {})}, seed=seed)
     env = SyntheticEnv(spec, num_envs=4, seed=seed)
-    before = env.reset()
-    for _ in range(steps):
-        actions = algo.act(before.obs, before.state, deterministic=False)
-        after = env.step(actions)
-        algo.record(before, actions, after)
-        before = after
+    before = collect(algo, env, steps)
     return algo, before
 
 

@@ -36,3 +36,16 @@ def test_demo_trains_evaluates_against_the_references_and_writes_figures_and_rep
 def test_demo_refuses_a_budget_below_one_batched_step(capsys):
     assert main(["demo", "--steps", "3", "--num-envs", "4", "--out", "unused"]) == 2
     assert "--steps 3 is less than one batched step" in capsys.readouterr().err
+
+
+def test_the_shipped_policy_serves_exactly_the_scenario_it_was_trained_on():
+    from samarl.env.factory import resolve_config
+    from samarl.experiments.demo import shipped_policy
+    from samarl.experiments.runs import load_policy
+
+    path = shipped_policy(resolve_config("4v2-calm"))
+    assert path is not None and (path / "checkpoint.pt").stat().st_size < 1_000_000
+    algo, steps = load_policy(path)  # weights-only
+    assert algo.name == "samarl" and steps >= 8_000_000
+    assert shipped_policy(resolve_config("4v2-calm", TINY)) is None
+    assert shipped_policy(resolve_config("12v4-calm")) is None
