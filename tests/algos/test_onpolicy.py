@@ -191,7 +191,7 @@ def test_return_scale_divides_by_the_std_of_the_discounted_return_and_restarts_i
 
 
 def test_learning_rates_anneal_linearly_with_the_trainers_progress():
-    algo = make_algorithm("samarl", SPEC, {**SAMARL_SMALL, "actor_lr": 1e-3, "critic_lr": 2e-3})
+    algo = make_algorithm("samarl", SPEC, {**SAMARL_SMALL, "actor_lr": 1e-3, "critic_lr": 2e-3, "anneal_lr": True})
     algo.set_progress(0.25)
     assert algo.actor_optim.param_groups[0]["lr"] == pytest.approx(7.5e-4)
     assert algo.critic_optim.param_groups[0]["lr"] == pytest.approx(1.5e-3)
