@@ -12,8 +12,8 @@ from samarl.experiments.train import train
 
 from tiny_runs import TINY, run_files, tiny_grid
 
-RUN_FILES = ["checkpoint.pt", "episodes.jsonl", "eval.jsonl", "eval_final.json", "run.json", "scenario.json",
-             "tb/<events>", "trajectories.npz"]
+RUN_FILES = ["checkpoint.pt", "episodes.jsonl", "eval.jsonl", "eval_final.json", "progress.json", "run.json",
+             "scenario.json", "tb/<events>", "trajectories.npz"]
 LEAVES = ["mappo/4v2-calm/seed0", "mappo/4v2-calm/seed1"]
 
 

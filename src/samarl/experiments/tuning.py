@@ -30,7 +30,7 @@ import numpy as np
 import torch
 
 from samarl.algos.registry import algorithm_config
-from samarl.experiments.mpe_check import run_seed
+from samarl.experiments.mpe_check import PAPER_SETTINGS, run_seed
 from samarl.experiments.runs import read_json, write_json_atomic
 
 TUNING_SEEDS = (10, 11)
@@ -67,15 +67,17 @@ GRID: dict[str, TuningCell] = {
     "maac": _off_policy("maac"),
     # DSBM's switching windows and shaping horizon scaled to the 30 000-step budget (docs/baselines.md)
     "dsbm": _off_policy("dsbm", {"progress_window": 2_500, "shaping_steps": 10_000}),
-    "samarl": _off_policy("samarl"),
+    "samarl_offpolicy": _off_policy("samarl_offpolicy"),
     "mappo": TuningCell("mappo", ("actor_lr", "critic_lr"), (2e-4, 7e-4, 2e-3), MAPPO_PROTOCOL),
     "maa3c": TuningCell("maa3c", ("lr",), (1e-4, 3e-4, 1e-3), MAA3C_PROTOCOL),
 }
 
 
 def configured_value(cell: TuningCell) -> float:
-    """The value the algorithm's configuration file holds for the swept keys."""
-    config = algorithm_config(cell.algorithm)
+    """The value the algorithm's configuration holds for the swept keys on MPE: its configuration
+    file, with the MPE settings of `mpe_check.PAPER_SETTINGS` where it has them (MAPPO, whose file
+    holds the tracking task's settings)."""
+    config = algorithm_config(cell.algorithm, PAPER_SETTINGS.get(cell.algorithm))
     values = {getattr(config, key) for key in cell.keys}
     if len(values) != 1:
         raise ValueError(f"{cell.algorithm}: the swept keys {cell.keys} hold different values {values}")
