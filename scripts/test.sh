@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # The tests: the fast suite always; the slow learning checks too when SAMARL_SLOW=1.
-# The slow ones (9 learning checks) take about 6.5 min with two processes on 2 cores; CI runs them.
+# The slow ones (11 learning checks) take about 11 min with two processes on 2 cores; CI runs them.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 bash scripts/setup.sh
