@@ -35,8 +35,11 @@ agents in Python.
 
 from __future__ import annotations
 
+import abc
 import math
 from typing import Any, ClassVar, Sequence
+
+import types
 
 import torch
 from pydantic import Field
@@ -160,7 +163,7 @@ class Rollout:
         self.data: dict[str, torch.Tensor] = {}
         # (t, world ids, final obs, final state, final topology) of the episodes that ended in the rollout.
         self.ended: list[tuple[int, torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]] = []
-        self.last: StepResult | None = None  # the state after the last stored step
+        self.last: Any = None  # the StepResult after the last stored step (its obs, state, topology)
 
     @property
     def full(self) -> bool:
@@ -181,10 +184,12 @@ class Rollout:
         self.last = None
 
     def state_dict(self) -> dict[str, Any]:
+        last = self.last
         return {
             "t": self.t,
             "data": {k: v[: self.t].cpu() for k, v in self.data.items()},
             "ended": [(t, ids.cpu(), o.cpu(), s.cpu(), g.cpu()) for t, ids, o, s, g in self.ended],
+            "last": None if last is None else {k: getattr(last, k).cpu() for k in ("obs", "state", "topology")},
         }
 
     def load_state_dict(self, state: dict[str, Any], device: torch.device) -> None:
@@ -195,12 +200,15 @@ class Rollout:
             self.data[name][: state["t"]] = value.to(device)
         self.t = state["t"]
         self.ended = [(t, ids.to(device), o.to(device), s.to(device), g.to(device)) for t, ids, o, s, g in state["ended"]]
+        last = state.get("last")
+        # What the bootstrap reads of the state after the last stored step (a StepResult while collecting).
+        self.last = None if last is None else types.SimpleNamespace(**{k: v.to(device) for k, v in last.items()})
 
 
 # ---------------------------------------------------------------------------- the algorithm
 
 
-class OnPolicyAlgorithm(AlgorithmBase):
+class OnPolicyAlgorithm(AlgorithmBase, abc.ABC):
     """PPO on batched worlds; a subclass supplies the critic (`critic`, `critic_values`,
     `critic_loss`), the reward channels (`channel_rewards`) and their fusion (`fuse_advantages`).
 
@@ -255,10 +263,10 @@ class OnPolicyAlgorithm(AlgorithmBase):
         n = obs.shape[-2]
         return append_agent_id(torch.cat([state.unsqueeze(-2).expand(*state.shape[:-1], n, state.shape[-1]), obs], -1))
 
+    @abc.abstractmethod
     def critic_forward(self, x: torch.Tensor, topology: torch.Tensor | None) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
         """Values per channel [*, N, C] of the critic inputs x [*, N, D], and whatever else the critic
         computed on the way (scene logits) for `fuse_advantages` / `critic_loss`."""
-        raise NotImplementedError
 
     def critic_values(self, obs: torch.Tensor, state: torch.Tensor, topology: torch.Tensor | None
                       ) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
@@ -423,24 +431,10 @@ class OnPolicyAlgorithm(AlgorithmBase):
     # ------------------------------------------------------------------------ checkpoints
 
     def state_dict(self) -> dict[str, Any]:
-        out = {**super().state_dict(), "rollout": self.rollout.state_dict(), "progress": self.progress}
-        last = self.rollout.last
-        out["rollout_last"] = None if last is None else {"obs": last.obs.cpu(), "state": last.state.cpu(),
-                                                          "topology": last.topology.cpu()}
-        return out
+        return {**super().state_dict(), "rollout": self.rollout.state_dict(), "progress": self.progress}
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
         super().load_state_dict(state)
         self.rollout.load_state_dict(state["rollout"], self.device)
-        last = state.get("rollout_last")
-        if last is not None:
-            self.rollout.last = _Last(**{k: v.to(self.device) for k, v in last.items()})
-        self.progress = state.get("progress", 0.0)
+        self.progress = state["progress"]
         self._behaviour = None
-
-
-class _Last:
-    """The part of a StepResult the rollout's bootstrap reads (obs, state, topology), as restored from a checkpoint."""
-
-    def __init__(self, obs: torch.Tensor, state: torch.Tensor, topology: torch.Tensor) -> None:
-        self.obs, self.state, self.topology = obs, state, topology

@@ -212,21 +212,19 @@ class Trainer:
             self._writer = SummaryWriter(str(self.run_dir / "tb"), purge_step=self.env_steps + 1 if self.env_steps else None)
         return self._writer
 
-    def _append_jsonl(self, name: str, record: Mapping[str, Any]) -> None:
+    def _append_jsonl(self, name: str, records: list[Mapping[str, Any]]) -> None:
         with open(self.run_dir / name, "a") as fh:
-            fh.write(json.dumps(record) + "\n")
+            fh.write("".join(json.dumps(record) + "\n" for record in records))
 
     def _log_episodes(self, records: list[dict[str, float]]) -> None:
         """One line per episode in episodes.jsonl; their means in TensorBoard (with thousands of worlds,
         episodes end by the thousand in one step)."""
         if not records:
             return
-        lines = []
-        for record in records:
-            self.episodes += 1
-            lines.append(json.dumps({"env_step": self.env_steps, "episode": self.episodes, **record}))
-        with open(self.run_dir / "episodes.jsonl", "a") as fh:
-            fh.write("\n".join(lines) + "\n")
+        first = self.episodes + 1
+        self.episodes += len(records)
+        self._append_jsonl("episodes.jsonl", [{"env_step": self.env_steps, "episode": first + k, **record}
+                                              for k, record in enumerate(records)])
         for key in records[0]:
             if key.startswith("return") or key == "length":
                 self.writer.add_scalar(f"train/episode_{key}", float(np.mean([r[key] for r in records])), self.env_steps)
@@ -243,7 +241,7 @@ class Trainer:
             return
         metrics = dict(self.evaluate(self.algo, self.config.eval_episodes))
         self.last_eval = {"env_step": self.env_steps, "wall_s": round(self.wall_seconds(), 2), **metrics}
-        self._append_jsonl("eval.jsonl", self.last_eval)
+        self._append_jsonl("eval.jsonl", [self.last_eval])
         for key, value in metrics.items():
             self.writer.add_scalar(f"eval/{key}", value, self.env_steps)
 
