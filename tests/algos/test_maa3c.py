@@ -5,6 +5,7 @@ import functools
 import json
 import math
 import os
+import types
 
 import pytest
 import torch
@@ -75,8 +76,8 @@ def test_n_step_return_matches_a_hand_computed_example():
     R_0 = 1 + 0.9*7.94 = 8.146; with a termination at step 1: R_1 = 2, R_0 = 1 + 1.8 = 2.8."""
     cfg = algorithm_config("maa3c", {"gamma": 0.9, "value_input": "state"})
 
-    def critic(x):  # V read off the state, the first feature of the value input [x, e_i]
-        return x[..., :1]
+    # V read off the state, the first feature of the value input [x, e_i]
+    critic = types.SimpleNamespace(forward_agents=lambda x: x.concatenated()[..., :1])
 
     values = torch.full((3, 1, 1), 9.0)  # V(x_0..x_2): they cancel out of an n-step return
     rollout = {"reward": torch.tensor([1.0, 2.0, 3.0]).view(3, 1, 1), "next_obs": torch.zeros(3, 1, 1, 1),

@@ -9,6 +9,8 @@ import math
 import pytest
 import torch
 
+from samarl.algos.core.agents import AgentInputs
+from samarl.algos.core.networks import MLP
 from samarl.algos.core.onpolicy import ReturnScale, clipped_surrogate
 from samarl.algos.core.synthetic import SyntheticEnv
 from samarl.algos.core.trainer import Trainer, TrainerConfig
@@ -171,11 +173,21 @@ def test_value_loss_is_flat_where_the_clipped_prediction_is_worse():
 
 def test_value_input_is_agent_specific_state_or_state_with_agent_id():
     obs, state = torch.randn(2, 3, 6), torch.randn(2, 10)
-    x = value_input(obs, state, "agent_specific")
+    x = value_input(obs, state, "agent_specific").concatenated()
     assert x.shape == (2, 3, 10 + 6 + 3)
     assert torch.equal(x[:, 1, :10], state) and torch.equal(x[:, 1, 10:16], obs[:, 1])
     assert torch.equal(x[:, 1, 16:], torch.tensor([0.0, 1.0, 0.0]).expand(2, 3))
-    assert value_input(obs, state, "state").shape == (2, 3, 10 + 3)
+    assert value_input(obs, state, "state").concatenated().shape == (2, 3, 10 + 3)
+
+
+def test_an_mlp_on_factored_agent_inputs_equals_it_on_the_concatenated_rows():
+    torch.manual_seed(0)
+    inputs = AgentInputs(torch.randn(7, 5, 10), torch.randn(7, 5, 3, 4))  # [T, B, S], [T, B, N, D]
+    for hidden in ((8, 8), ()):
+        mlp = MLP(14, 2, hidden, "relu", layer_norm=bool(hidden))
+        expected = mlp(inputs.concatenated())
+        assert torch.allclose(mlp.forward_agents(inputs), expected, atol=1e-5)
+        assert torch.allclose(mlp.forward_agents(inputs[2:4].flatten(0, 1)), expected[2:4].flatten(0, 1), atol=1e-5)
 
 
 def test_return_scale_divides_by_the_std_of_the_discounted_return_and_restarts_it_at_episode_ends():
@@ -216,8 +228,7 @@ def test_samarl_reads_the_scene_value_at_the_dominant_scene_and_trains_the_scene
     obs, state = torch.randn(5, 3, 6), torch.randn(5, 10)
     values, extras = algo.critic_values(obs, state, None)
     assert values.shape == (5, 3, 2) and extras["scene_logits"].shape == (5, 3, 4)
-    x = torch.cat([state[:, None].expand(5, 3, 10), obs, torch.eye(3).expand(5, 3, 3)], -1)
-    z = algo.critic.represent(x, None)
+    z = algo.critic.represent(AgentInputs(state, torch.cat([obs, torch.eye(3).expand(5, 3, 3)], -1)), None)
     heads = algo.critic.scene_value(z)
     dominant = extras["scene_logits"].argmax(-1)
     assert torch.allclose(values[..., 0], heads.gather(-1, dominant[..., None]).squeeze(-1))

@@ -143,20 +143,21 @@ class SharedAdam(torch.optim.Adam):
 # ---------------------------------------------------------------------------- the loss (paper order)
 
 
-def n_step_returns(critic: nn.Module, rollout: dict[str, torch.Tensor], values: torch.Tensor, config: MAA3CConfig) -> torch.Tensor:
+def n_step_returns(critic: MLP, rollout: dict[str, torch.Tensor], values: torch.Tensor, config: MAA3CConfig) -> torch.Tensor:
     """R_t = sum_{k=0}^{t_max - t - 1} gamma^k r_{t+k} + gamma^{t_max - t} V(x_{t_max})   (Mnih et al. 2016,
     Algorithm S3), cut at terminations and bootstrapped from the final state at truncations.
 
     With lambda = 1 GAE telescopes to exactly this return (A_t + V(x_t) = R_t), so it is computed
     by the core's `gae`. values [T, B, N] are V(x_t) (detached); returns [T, B, N]."""
     with torch.no_grad():
-        next_values = critic(value_input(rollout["next_obs"], rollout["next_state"], config.value_input)).squeeze(-1)
+        next_x = value_input(rollout["next_obs"], rollout["next_state"], config.value_input)
+        next_values = critic.forward_agents(next_x).squeeze(-1)
         _, returns = gae(rollout["reward"], values, next_values, rollout["terminated"], rollout["truncated"],
                          config.gamma, lam=1.0)
     return returns
 
 
-def a3c_loss(actor: GaussianActor, critic: nn.Module, rollout: dict[str, torch.Tensor],
+def a3c_loss(actor: GaussianActor, critic: MLP, rollout: dict[str, torch.Tensor],
              config: MAA3CConfig) -> tuple[torch.Tensor, dict[str, float]]:
     """The loss of one worker's segment, averaged over its T * B * N agent rows:
 
@@ -164,7 +165,8 @@ def a3c_loss(actor: GaussianActor, critic: nn.Module, rollout: dict[str, torch.T
         value:   c_V (R_t - V(x_t))^2
 
     (Mnih et al. 2016, §4 and Algorithm S3; the entropy term is their eq. in §4, beta = entropy_coef.)"""
-    values = critic(value_input(rollout["obs"], rollout["state"], config.value_input)).squeeze(-1)  # [T, B, N]
+    x = value_input(rollout["obs"], rollout["state"], config.value_input)
+    values = critic.forward_agents(x).squeeze(-1)  # [T, B, N]
     returns = n_step_returns(critic, rollout, values.detach(), config)
     advantage = (returns - values).detach()
     dist = actor.distribution(actor_input(rollout["obs"]))

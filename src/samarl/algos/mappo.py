@@ -29,7 +29,7 @@ from typing import ClassVar, Literal
 import torch
 from pydantic import Field
 
-from samarl.algos.core.agents import append_agent_id
+from samarl.algos.core.agents import AgentInputs, append_agent_id
 from samarl.algos.core.networks import MLP
 from samarl.algos.core.onpolicy import GaussianActor, OnPolicyAlgorithm, OnPolicyConfig
 from samarl.algos.core.seeding import seeded_init
@@ -52,14 +52,11 @@ def actor_input(obs: torch.Tensor) -> torch.Tensor:
     return append_agent_id(obs)
 
 
-def value_input(obs: torch.Tensor, state: torch.Tensor, kind: ValueInput) -> torch.Tensor:
-    """x_i for the centralised value: obs [*, N, O], state [*, S] -> [*, N, S + O + N] (agent_specific)
-    or [*, N, S + N] (state)."""
-    n = obs.shape[-2]
-    x = state.unsqueeze(-2).expand(*state.shape[:-1], n, state.shape[-1])  # [*, N, S]
-    if kind == "agent_specific":
-        x = torch.cat([x, obs], dim=-1)
-    return append_agent_id(x)
+def value_input(obs: torch.Tensor, state: torch.Tensor, kind: ValueInput) -> AgentInputs:
+    """x_i for the centralised value from obs [*, N, O] and state [*, S]: rows [x, o_i, e_i]
+    (agent_specific) or [x, e_i] (state), held factored (x once per world; `MLP.forward_agents`)."""
+    own = obs if kind == "agent_specific" else obs[..., :0]
+    return AgentInputs(state, append_agent_id(own))
 
 
 def value_input_dim(spec: EnvSpec, kind: ValueInput) -> int:
@@ -85,4 +82,4 @@ class MAPPO(OnPolicyAlgorithm):
         return value_input(obs, state, self.config.value_input)
 
     def critic_forward(self, x, topology):
-        return self.critic(x), {}
+        return self.critic.forward_agents(x), {}

@@ -36,6 +36,7 @@ import torch.nn.functional as F
 from pydantic import Field, model_validator
 from torch import nn
 
+from samarl.algos.core.agents import AgentInputs
 from samarl.algos.core.networks import MLP, RelationalEncoder, activation_module
 from samarl.algos.core.onpolicy import OnPolicyAlgorithm, OnPolicyConfig
 from samarl.algos.core.seeding import seeded_init
@@ -82,9 +83,10 @@ class SceneAdaptiveCritic(nn.Module):
         self.scene_value = MLP(c.latent_dim, max(n_scenes, 1), c.critic_hidden, c.activation, orthogonal_init=True)
         self.general_value = MLP(c.latent_dim, 1, c.critic_hidden, c.activation, orthogonal_init=True)
 
-    def represent(self, x: torch.Tensor, topology: torch.Tensor | None) -> torch.Tensor:
-        """Step 1: x [*, N, D] -> z [*, N, Z]; with attention, topology [*, N, N] says who hears whom."""
-        z = self.encoder(x)
+    def represent(self, x: AgentInputs, topology: torch.Tensor | None) -> torch.Tensor:
+        """Step 1: x (rows [*, N, D]) -> z [*, N, Z]; with attention, topology [*, N, N] says who hears whom."""
+        mlp, activation = self.encoder
+        z = activation(mlp.forward_agents(x))
         if self.attention is not None:
             flat = z.reshape(1, -1, *z.shape[-2:])  # [1 (ensemble), worlds, N, Z]
             mask = None if topology is None else topology.reshape(-1, *topology.shape[-2:])

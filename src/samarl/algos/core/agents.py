@@ -6,6 +6,8 @@ build those rows.
 
 from __future__ import annotations
 
+import dataclasses
+
 import torch
 
 
@@ -40,3 +42,35 @@ def centralised_critic_input(state: torch.Tensor, joint: torch.Tensor) -> torch.
     (global state, joint action, one-hot i) for a parameter-shared centralised critic."""
     b, n, _ = joint.shape
     return append_agent_id(torch.cat([state[:, None, :].expand(b, n, state.shape[-1]), joint], dim=-1))
+
+
+@dataclasses.dataclass(frozen=True)
+class AgentInputs:
+    """Every agent's input row [shared, own_i], held factored: `shared` [*, S] once per world (the
+    global state), `own` [*, N, D] per agent (its observation, its one-hot id).
+
+    A centralised critic reads [x, o_i, e_i] for every agent i; concatenated, the state x is
+    repeated N times (at 12v4 and 1024 worlds x 32 steps, 0.7 GB of which 84 % is copies of x). A
+    network's first layer takes the factored form (`MLP.forward_agents`: W [x, o_i] = W_x x + W_o o_i,
+    the product with x computed once per world). Indexing selects worlds: inputs[rows]."""
+
+    shared: torch.Tensor
+    own: torch.Tensor
+
+    def __getitem__(self, index) -> "AgentInputs":
+        return AgentInputs(self.shared[index], self.own[index])
+
+    def flatten(self, start: int, end: int) -> "AgentInputs":
+        """Merge the leading (world) axes start..end of both parts, as Tensor.flatten does."""
+        return AgentInputs(self.shared.flatten(start, end), self.own.flatten(start, end))
+
+    def concatenated(self) -> torch.Tensor:
+        """The rows spelled out: [*, N, S + D]."""
+        n = self.own.shape[-2]
+        shared = self.shared.unsqueeze(-2).expand(*self.shared.shape[:-1], n, self.shared.shape[-1])
+        return torch.cat([shared, self.own], dim=-1)
+
+    @property
+    def dim(self) -> int:
+        """S + D, the width of one concatenated row."""
+        return self.shared.shape[-1] + self.own.shape[-1]

@@ -21,6 +21,8 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
+from samarl.algos.core.agents import AgentInputs
+
 Activation = Literal["relu", "tanh", "elu", "gelu", "silu", "leaky_relu"]
 
 _ACTIVATIONS: dict[str, type[nn.Module]] = {
@@ -91,6 +93,18 @@ class MLP(nn.Module):
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         return self.net(x)
+
+    def forward_agents(self, inputs: AgentInputs) -> torch.Tensor:
+        """self(inputs.concatenated()) without the concatenation: [*, N, out].
+
+        The first layer is split along its input, W [x, y_i] + b = W_x x + (W_y y_i + b), and W_x x
+        is computed once per world and broadcast over the N agents (hand-written: no torch layer
+        takes a broadcast operand, and the concatenated input costs N times the memory and the
+        first layer's time). The parameters are the plain MLP's, so checkpoints are the same."""
+        first = self.net[0]
+        s = inputs.shared.shape[-1]
+        h = F.linear(inputs.own, first.weight[:, s:], first.bias) + F.linear(inputs.shared, first.weight[:, :s]).unsqueeze(-2)
+        return self.net[1:](h)
 
 
 # --------------------------------------------------------------------------------------------

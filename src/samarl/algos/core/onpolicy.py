@@ -45,7 +45,7 @@ import torch
 from pydantic import Field
 from torch import nn
 
-from samarl.algos.core.agents import append_agent_id
+from samarl.algos.core.agents import AgentInputs, append_agent_id
 from samarl.algos.core.base import AlgorithmBase, optimizer_step
 from samarl.algos.core.networks import MLP, Activation
 from samarl.algos.core.normalization import RunningMeanStd, ValueNorm
@@ -257,16 +257,15 @@ class OnPolicyAlgorithm(AlgorithmBase, abc.ABC):
 
     # ------------------------------------------------------------------------ what a subclass gives
 
-    def critic_input(self, obs: torch.Tensor, state: torch.Tensor) -> torch.Tensor:
+    def critic_input(self, obs: torch.Tensor, state: torch.Tensor) -> AgentInputs:
         """Every agent's critic input from normalised obs [*, N, O] and state [*, S]: the agent-specific
-        global state [x, o_i, e_i], [*, N, S + O + N] (a subclass may read less)."""
-        n = obs.shape[-2]
-        return append_agent_id(torch.cat([state.unsqueeze(-2).expand(*state.shape[:-1], n, state.shape[-1]), obs], -1))
+        global state [x, o_i, e_i] (a subclass may read less), held factored (x once per world)."""
+        return AgentInputs(state, append_agent_id(obs))
 
     @abc.abstractmethod
-    def critic_forward(self, x: torch.Tensor, topology: torch.Tensor | None) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
-        """Values per channel [*, N, C] of the critic inputs x [*, N, D], and whatever else the critic
-        computed on the way (scene logits) for `fuse_advantages` / `critic_loss`."""
+    def critic_forward(self, x: AgentInputs, topology: torch.Tensor | None) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
+        """Values per channel [*, N, C] of the critic inputs x (rows [*, N, D]), and whatever else the
+        critic computed on the way (scene logits) for `fuse_advantages` / `critic_loss`."""
 
     def critic_values(self, obs: torch.Tensor, state: torch.Tensor, topology: torch.Tensor | None
                       ) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
