@@ -9,6 +9,7 @@ import sys
 
 import torch
 
+from samarl.algos.registry import ALGORITHMS
 from samarl.env.config import ConfigError, parse_cli_override
 from samarl.experiments.defaults import DEMO_NUM_ENVS, DEMO_STEPS
 
@@ -249,7 +250,7 @@ def _add_pipeline_commands(sub: "argparse._SubParsersAction[argparse.ArgumentPar
     # The counts below are plain integers on purpose: the grid checks them with the file's values
     # and names the grid key in its error (samarl.experiments.sweep.load_grid).
     p.add_argument("--steps", type=int, help="environment steps of each run (default 100000)")
-    p.add_argument("--num-envs", type=int, help="training environments per run (default 16)")
+    p.add_argument("--num-envs", type=int, help="training environments per run (default: each algorithm's, as train)")
     p.add_argument("--eval-episodes", type=int, help="episodes of every evaluation (default 20)")
     p.add_argument("--set", dest="overrides", action="append", metavar="KEY=VALUE",
                    help="override a scenario field of every run (repeatable)")
@@ -293,9 +294,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=cmd_evaluate)
     p = sub.add_parser("train", help="train an algorithm on a preset (resumable)")
     _add_common(p)
-    p.add_argument("--algo", required=True, help="algorithm name (see samarl.algos.registry.ALGORITHMS)")
+    p.add_argument("--algo", required=True, metavar="ALGO", help=f"one of: {', '.join(ALGORITHMS)}")
     p.add_argument("--steps", type=_count, default=100_000, help="environment steps (transitions summed over envs)")
-    p.add_argument("--num-envs", type=_count, default=16)
+    p.add_argument("--num-envs", type=_count, default=None,
+                   help="worlds stepped together (default: the algorithm's, 256 for samarl and mappo, 16 for the "
+                        "off-policy algorithms)")
     p.add_argument("--eval-episodes", type=_count, default=20)
     p.add_argument("--run-dir", help="run directory (default runs/ALGO-PRESET-sSEED)")
     p.add_argument("--resume", action="store_true", help="continue from the run directory's last checkpoint")

@@ -1,6 +1,6 @@
 """The main job, `samarl demo`: train SA-MARL for a few minutes, compare it, draw it.
 
-1. train SA-MARL from scratch on the preset (default `4v2-calm`, 1024 worlds per seed) with two
+1. train SA-MARL from scratch on the preset (default `4v2-calm`, 256 worlds per seed) with two
    seeds side by side, one per core, through the local sweep backend, printing each run's steps,
    latest evaluation accuracy and time left: the demo directory *is* a sweep directory,
    OUT/samarl/PRESET/seedS/, so every later command (`samarl eval`, `view`, `report`) reads it;

@@ -74,7 +74,8 @@ class Grid(StrictModel):
     presets: list[str] = Field(default_factory=list)
     seeds: list[int] = Field(default_factory=list)
     steps: int = Field(100_000, ge=1, description="environment steps of each run")
-    num_envs: int = Field(16, ge=1, description="training environments stepped together")
+    num_envs: int | None = Field(None, ge=1, description="training environments stepped together; "
+                                 "None: each algorithm's default_num_envs")
     eval_episodes: int = Field(20, ge=1, description="episodes of the in-training and the final evaluation")
     scenario_set: dict[str, Any] = Field(default_factory=dict, alias="set", description="scenario overrides")
     algo_set: dict[str, Any] = Field(default_factory=dict, description="hyperparameters of every algorithm")
@@ -240,7 +241,8 @@ def plan_runs(grid: Grid, sweep_dir: str | os.PathLike, *, device: str = "cpu") 
     root = Path(sweep_dir).resolve()
     return [
         RunSpec(algo=algo, preset=preset, seed=seed, run_dir=str(root / algo / preset / f"seed{seed}"),
-                steps=grid.steps, num_envs=grid.num_envs, eval_episodes=grid.eval_episodes,
+                steps=grid.steps, num_envs=grid.num_envs or algorithm_class(algo).default_num_envs,
+                eval_episodes=grid.eval_episodes,
                 scenario_set=dict(grid.scenario_set), algo_set=per_algo[algo][0], trainer_set=per_algo[algo][1],
                 device=device, cpus=per_algo[algo][2])
         for algo in grid.algos for preset in presets for seed in grid.seeds

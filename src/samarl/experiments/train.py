@@ -23,7 +23,7 @@ from pydantic import ValidationError
 
 from samarl.algos.core.base import OffPolicyAlgorithm
 from samarl.algos.core.trainer import Trainer, TrainerConfig
-from samarl.algos.registry import make_algorithm
+from samarl.algos.registry import algorithm_class, make_algorithm
 from samarl.env.config import ConfigError, format_validation_error
 from samarl.env.factory import resolve_config
 from samarl.env.tracking_env import TrackingEnv
@@ -69,7 +69,7 @@ def train(
     seed: int = 0,
     run_dir: str | os.PathLike = "runs/default",
     total_env_steps: int = 100_000,
-    num_envs: int = 16,
+    num_envs: int | None = None,
     eval_episodes: int = 20,
     scenario_overrides: Mapping[str, Any] | None = None,
     algo_overrides: Mapping[str, Any] | None = None,
@@ -78,7 +78,8 @@ def train(
     resume: bool = False,
     progress: bool = True,
 ) -> dict[str, Any]:
-    """Train `algorithm` on `preset`; returns the trainer's summary."""
+    """Train `algorithm` on `preset`; returns the trainer's summary. `num_envs` None: the
+    algorithm's `default_num_envs` (256 on the on-policy core, 16 for the off-policy algorithms)."""
     # The trainer settings that the arguments set, and that build the worlds (training and evaluation):
     # an override of one would leave the worlds built for the argument's value.
     taken = {"total_env_steps": "total_env_steps (--steps)", "num_envs": "num_envs (--num-envs)",
@@ -88,6 +89,8 @@ def train(
         raise ConfigError(f"trainer setting(s) {', '.join(clashes)} cannot be overridden: they are train()'s own "
                           f"arguments, set them there: {', '.join(taken[k] for k in clashes)}")
     run_dir = Path(run_dir)
+    if num_envs is None:
+        num_envs = algorithm_class(algorithm).default_num_envs
     cfg = resolve_config(preset, scenario_overrides)
     env = TrackingEnv(cfg, num_envs=num_envs, device=device, seed=seed, autoreset=True)
     eval_env = TrackingEnv(cfg, num_envs=eval_episodes, device=device, seed=EVAL_SEED_OFFSET + seed)

@@ -31,6 +31,9 @@ class AlgorithmBase:
     name: ClassVar[str]
     config_class: ClassVar[type[StrictModel]]
     checkpointed: ClassVar[tuple[str, ...]] = ()
+    default_num_envs: ClassVar[int] = 16
+    """Worlds a training run steps together when it is not told: the count its defaults were chosen
+    at (the off-policy algorithms' tuning, docs/tuning.md; the on-policy core's, docs/learning.md)."""
 
     def __init__(self, spec: EnvSpec, config: StrictModel, *, device: torch.device | str = "cpu", seed: int = 0) -> None:
         self.spec, self.config, self.device, self.seed = spec, config, usable_device(device), seed

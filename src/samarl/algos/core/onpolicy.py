@@ -216,6 +216,7 @@ class OnPolicyAlgorithm(AlgorithmBase, abc.ABC):
     is full and `update()` runs all its epochs."""
 
     channels: ClassVar[tuple[str, ...]] = ("total",)
+    default_num_envs: ClassVar[int] = 256  # learned faster than 1024 at equal steps and wall time (docs/learning.md)
     checkpointed = ("actor", "critic", "actor_optim", "critic_optim", "obs_norm", "state_norm", "return_scale",
                     "value_norm")
     config: OnPolicyConfig
