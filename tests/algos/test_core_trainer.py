@@ -104,7 +104,7 @@ def test_checkpoint_is_written_atomically_and_holds_the_whole_run(tmp_path):
     trainer = build_run(tmp_path, total=40)
     trainer.train()
     assert (tmp_path / "checkpoint.pt").exists() and not list(tmp_path.glob("*.tmp"))
-    payload = torch.load(tmp_path / "checkpoint.pt", weights_only=False)
+    payload = torch.load(tmp_path / "checkpoint.pt", weights_only=True)  # data only: it cannot run code
     assert {"algo", "env", "current", "tracker", "rng", "counters"} <= set(payload)
     assert payload["algo"]["replay"]["size"] == 40
     assert {"python", "numpy", "torch"} <= set(payload["rng"]["global"])
@@ -159,7 +159,7 @@ def test_a_killed_run_resumes_from_its_last_checkpoint(tmp_path):
     finally:
         os.kill(proc.pid, signal.SIGKILL)
         proc.wait()
-    saved = torch.load(run_dir / "checkpoint.pt", weights_only=False)["counters"]["env_steps"]
+    saved = torch.load(run_dir / "checkpoint.pt", weights_only=True)["counters"]["env_steps"]
     total = saved + 60
     algo, env, evaluate = build_parts()
     resumed = Trainer.resume(run_dir, algo, env, evaluate, total_env_steps=total)

@@ -5,6 +5,7 @@ import pickle
 import pytest
 import torch
 
+from samarl.checkpoint import CheckpointError
 from samarl.cli import main
 from samarl.experiments.final_eval import evaluate_run
 from samarl.experiments.runs import RunError, export_policy, load_policy
@@ -33,8 +34,8 @@ def test_a_policy_checkpoint_that_would_run_code_is_refused(trained_run, tmp_pat
             return (print, ("this ran",))
 
     with open(out / "checkpoint.pt", "wb") as fh:
-        pickle.dump({"format": "samarl-policy-1", "algo": Boom()}, fh)
-    with pytest.raises(pickle.UnpicklingError):
+        pickle.dump({"format": "samarl-policy-1", "algo": Boom()}, fh, protocol=2)  # what torch.load reads
+    with pytest.raises(CheckpointError, match="code to run on load"):
         load_policy(out)
 
 

@@ -389,22 +389,26 @@ class TrackingEnv:
             raise RuntimeError("call reset() before state_dict()")
         out: dict[str, Any] = {"generator": self.generator.get_state()}
         for name in self._TENSOR_STATES:
-            out[name] = getattr(self, name).clone()
+            out[name] = getattr(self, name).as_dict()
         for name in self._TENSORS:
             out[name] = getattr(self, name).clone()
-        out["metrics"] = self.metrics.state.clone()
-        out["network"] = self.network.state.clone() if self.network.state is not None else None
+        out["metrics"] = self.metrics.state.as_dict()
+        out["network"] = self.network.state.as_dict() if self.network.state is not None else None
         return out
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
+        if not self._initialised:
+            self.reset()  # the layers' states are the templates the saved tensors are read into
         self.generator.set_state(state["generator"])
         # Copies, not views: the step updates some of these in place, and a state loaded twice
         # (rollouts from one saved state, samarl.experiments.action_gap) must give the same worlds.
-        for name in self._TENSOR_STATES + self._TENSORS:
+        for name in self._TENSOR_STATES:
+            setattr(self, name, getattr(self, name).from_dict(state[name]).to(self.device).clone())
+        for name in self._TENSORS:
             setattr(self, name, state[name].to(self.device).clone())
-        self.metrics.state = state["metrics"].to(self.device).clone()
+        self.metrics.state = self.metrics.state.from_dict(state["metrics"]).to(self.device).clone()
         if state["network"] is not None:
-            self.network.state = state["network"].to(self.device).clone()
+            self.network.state = self.network.state.from_dict(state["network"]).to(self.device).clone()
         self._update_obstacle_view()
         self._initialised = True
 

@@ -25,6 +25,7 @@ import numpy as np
 import torch
 from torch import nn
 
+from samarl import checkpoint
 from samarl.algos.core.algorithm import Algorithm
 from samarl.algos.core.trainer import CHECKPOINT_FORMAT
 from samarl.algos.registry import make_algorithm
@@ -112,9 +113,7 @@ def export_policy(run_dir: str | os.PathLike, out_dir: str | os.PathLike) -> Pat
     write_json_atomic(out_dir / SCENARIO_JSON, read_json(run_dir / SCENARIO_JSON))
     payload = {"format": POLICY_FORMAT, "counters": {"env_steps": env_steps},
                "algo": {"name": algo.name, "modules": modules}}
-    tmp = out_dir / (CHECKPOINT + ".tmp")
-    torch.save(payload, tmp)
-    os.replace(tmp, out_dir / CHECKPOINT)
+    checkpoint.save(payload, out_dir / CHECKPOINT)
     return out_dir
 
 
@@ -138,17 +137,14 @@ def load_policy(run_dir: str | os.PathLike, device: torch.device | str = "cpu") 
     path = run_dir / CHECKPOINT
     if not path.exists():
         raise RunError(f"{path} does not exist: the run has not saved a checkpoint yet (train it first)")
-    if meta.get("policy_only"):
-        # An exported policy holds only tensors and plain data: loaded weights-only, it cannot run code.
-        payload = torch.load(path, map_location="cpu", weights_only=True)
-        if payload.get("format") != POLICY_FORMAT:
-            raise RunError(f"{path} is not a policy checkpoint ({POLICY_FORMAT}); export one with `samarl export`")
-    else:
-        # A training checkpoint holds numpy arrays and generator states, so it is not weights-only;
-        # it is a file the trainer wrote.
-        payload = torch.load(path, map_location="cpu", weights_only=False, mmap=True)
-    if not meta.get("policy_only") and payload["format"] != CHECKPOINT_FORMAT:
-        raise RunError(f"{path} has checkpoint format {payload['format']}, this version reads {CHECKPOINT_FORMAT}")
+    # Data only (samarl.checkpoint): a checkpoint cannot run code. A training checkpoint is
+    # memory-mapped, so the replay and environment state it holds are not read.
+    payload = checkpoint.load(path, mmap=not meta.get("policy_only"))
+    expected = POLICY_FORMAT if meta.get("policy_only") else CHECKPOINT_FORMAT
+    if payload.get("format") != expected:
+        raise RunError(f"{path} has checkpoint format {payload.get('format')!r} where run.json says {expected!r}: "
+                       + ("export the policy again with `samarl export`" if meta.get("policy_only")
+                          else "train the run again with this version"))
     spec = EnvSpec(**meta["env_spec"])
     algo = make_algorithm(meta["algorithm"], spec, meta["algorithm_config"], device=device, seed=int(meta["trainer"]["seed"]))
     state = payload["algo"]

@@ -23,12 +23,12 @@ from pydantic import ValidationError
 
 from samarl.algos.core.base import OffPolicyAlgorithm
 from samarl.algos.core.trainer import Trainer, TrainerConfig
-from samarl.algos.registry import algorithm_class, make_algorithm
-from samarl.env.config import ConfigError, format_validation_error
+from samarl.algos.registry import algorithm_class, algorithm_config, make_algorithm
+from samarl.env.config import ConfigError, dotted_to_nested, format_validation_error
 from samarl.env.factory import resolve_config
 from samarl.env.tracking_env import TrackingEnv
 from samarl.experiments.evaluate import run_episodes
-from samarl.experiments.runs import write_json_atomic
+from samarl.experiments.runs import RUN_JSON, SCENARIO_JSON, read_json, write_json_atomic
 
 EVAL_SEED_OFFSET = 1_000_000
 """Evaluation worlds are drawn from seeds far from every training seed (disjoint by construction)."""
@@ -62,6 +62,37 @@ def tracking_evaluator(env: TrackingEnv, seed: int):
 
 
 
+def check_resumable(run_dir: Path, algorithm: str, preset: str, scenario: dict[str, Any], num_envs: int) -> None:
+    """Refuse to resume the run in `run_dir` with settings that contradict its records (run.json,
+    scenario.json), naming both values: a checkpoint of one algorithm or scenario would otherwise
+    be read into another and fail deep inside, or train on worlds it was not trained on."""
+    meta = read_json(run_dir / RUN_JSON)
+    recorded = {"algorithm (--algo)": meta.get("algorithm"), "preset (--preset)": meta.get("preset"),
+                "num_envs (--num-envs)": meta.get("trainer", {}).get("num_envs")}
+    given = {"algorithm (--algo)": algorithm, "preset (--preset)": preset, "num_envs (--num-envs)": num_envs}
+    clashes = [f"{key}: the run has {recorded[key]!r}, given {given[key]!r}" for key in recorded
+               if recorded[key] is not None and recorded[key] != given[key]]
+    if not clashes and read_json(run_dir / SCENARIO_JSON) != scenario:
+        clashes.append("the scenario (--preset, --set) differs from the run's scenario.json")
+    if clashes:
+        raise ConfigError(f"cannot resume {run_dir}: {'; '.join(clashes)}. Resume with the run's settings, "
+                          "or train into a new --run-dir")
+
+
+def resumed_algorithm_settings(run_dir: Path, algorithm: str, overrides: Mapping[str, Any] | None) -> dict[str, Any]:
+    """The hyperparameters a resumed run continues with: those run.json recorded. An override that
+    repeats a recorded value is accepted; one that contradicts it is refused, naming both."""
+    recorded = dict(read_json(run_dir / RUN_JSON).get("algorithm_config") or {})
+    if overrides:
+        given = algorithm_config(algorithm, {**recorded, **overrides}).model_dump(mode="json")
+        clashes = [f"{key}: the run has {recorded.get(key)!r}, given {given[key]!r}"
+                   for key in dotted_to_nested(dict(overrides)) if key in given and given[key] != recorded.get(key)]
+        if clashes:
+            raise ConfigError(f"cannot resume {run_dir} with other hyperparameters ({'; '.join(clashes)}); "
+                              "resume without --algo-set, or train into a new --run-dir")
+    return recorded
+
+
 def train(
     algorithm: str,
     preset: str = "4v2-calm",
@@ -78,8 +109,9 @@ def train(
     resume: bool = False,
     progress: bool = True,
 ) -> dict[str, Any]:
-    """Train `algorithm` on `preset`; returns the trainer's summary. `num_envs` None: the
-    algorithm's `default_num_envs` (256 on the on-policy core, 16 for the off-policy algorithms)."""
+    """Train `algorithm` on `preset`; returns the trainer's summary. `num_envs` None: the run's own
+    when resuming, else the algorithm's `default_num_envs` (256 on the on-policy core, 16 for the
+    off-policy algorithms). A resumed run must be of the same algorithm, preset and scenario."""
     # The trainer settings that the arguments set, and that build the worlds (training and evaluation):
     # an override of one would leave the worlds built for the argument's value.
     taken = {"total_env_steps": "total_env_steps (--steps)", "num_envs": "num_envs (--num-envs)",
@@ -89,14 +121,21 @@ def train(
         raise ConfigError(f"trainer setting(s) {', '.join(clashes)} cannot be overridden: they are train()'s own "
                           f"arguments, set them there: {', '.join(taken[k] for k in clashes)}")
     run_dir = Path(run_dir)
-    if num_envs is None:
-        num_envs = algorithm_class(algorithm).default_num_envs
+    resuming = resume and (run_dir / "checkpoint.pt").exists()
+    if num_envs is None:  # a resumed run keeps its worlds; a new one takes the algorithm's
+        recorded = read_json(run_dir / RUN_JSON).get("trainer", {}).get("num_envs") if resuming else None
+        num_envs = int(recorded) if recorded else algorithm_class(algorithm).default_num_envs
     cfg = resolve_config(preset, scenario_overrides)
     env = TrackingEnv(cfg, num_envs=num_envs, device=device, seed=seed, autoreset=True)
     eval_env = TrackingEnv(cfg, num_envs=eval_episodes, device=device, seed=EVAL_SEED_OFFSET + seed)
     evaluate = tracking_evaluator(eval_env, EVAL_SEED_OFFSET + seed)
-    algo = make_algorithm(algorithm, env.spec, {**TRACKING_ALGO_DEFAULTS, **(algo_overrides or {})}, device=device, seed=seed)
-    if resume and (run_dir / "checkpoint.pt").exists():
+    if resuming:
+        check_resumable(run_dir, algorithm, preset, cfg.model_dump(mode="json"), num_envs)
+        algo_settings = resumed_algorithm_settings(run_dir, algorithm, algo_overrides)
+    else:
+        algo_settings = {**TRACKING_ALGO_DEFAULTS, **(algo_overrides or {})}
+    algo = make_algorithm(algorithm, env.spec, algo_settings, device=device, seed=seed)
+    if resuming:
         trainer = Trainer.resume(run_dir, algo, env, evaluate, total_env_steps=total_env_steps)
     else:
         # Random warm-up actions fill a replay buffer; an on-policy algorithm learns only from
@@ -118,5 +157,5 @@ def train(
         trainer.close()
 
 
-__all__ = ["train", "tracking_evaluator", "EVAL_SEED_OFFSET", "TRACKING_ALGO_DEFAULTS"]
+__all__ = ["train", "check_resumable", "tracking_evaluator", "EVAL_SEED_OFFSET", "TRACKING_ALGO_DEFAULTS"]
 

@@ -50,12 +50,13 @@ from pydantic import Field
 from torch.utils.tensorboard import SummaryWriter
 from tqdm import tqdm
 
+from samarl import checkpoint
 from samarl.algos.core.algorithm import Algorithm, Scheduled, SelfCollecting
 from samarl.algos.core.seeding import derive_seed, global_rng_state, make_generator, set_global_rng_state
 from samarl.configbase import StrictModel
 from samarl.env.spec import BatchedMultiAgentEnv, StepResult
 
-CHECKPOINT_FORMAT = 1
+CHECKPOINT_FORMAT = 2
 PROGRESS_EVERY_S = 10.0
 """Seconds between rewrites of run_dir/progress.json (and at every evaluation and at the end)."""
 
@@ -392,10 +393,7 @@ class Trainer:
         }
         if self._writer is not None:
             self._writer.flush()
-        tmp = self.checkpoint_path.with_suffix(".pt.tmp")
-        torch.save(payload, tmp)
-        os.replace(tmp, self.checkpoint_path)
-        return self.checkpoint_path
+        return checkpoint.save(payload, self.checkpoint_path)
 
     @classmethod
     def resume(
@@ -409,11 +407,12 @@ class Trainer:
         """Continue the run in `run_dir` from its checkpoint, with a freshly built `algo` and `env`
         of the same kind (see run.json); `total_env_steps` may extend the run."""
         run_dir = Path(run_dir)
-        # The checkpoint holds numpy arrays and generator states, so it is not weights-only;
-        # it is a file this trainer wrote.
-        payload = torch.load(run_dir / "checkpoint.pt", map_location="cpu", weights_only=False)
-        if payload["format"] != CHECKPOINT_FORMAT:
-            raise ValueError(f"checkpoint format {payload['format']} is not {CHECKPOINT_FORMAT}")
+        path = run_dir / "checkpoint.pt"
+        payload = checkpoint.load(path)  # data only: a checkpoint cannot run code (samarl.checkpoint)
+        if payload.get("format") != CHECKPOINT_FORMAT:
+            raise checkpoint.CheckpointError(
+                f"{path} has checkpoint format {payload.get('format')!r}, this version reads {CHECKPOINT_FORMAT!r}: "
+                "train the run again with this version")
         cfg_data = dict(payload["trainer_config"], run_dir=str(run_dir))
         if total_env_steps is not None:
             cfg_data["total_env_steps"] = total_env_steps
