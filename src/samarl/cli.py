@@ -112,17 +112,37 @@ def cmd_train(args: argparse.Namespace) -> int:
     from samarl.experiments.train import train
 
     trainer_overrides = _overrides(args.trainer_overrides)
-    run_dir = args.run_dir or f"runs/{args.algo}-{args.preset}-s{args.seed}"
+    recorded = _resumed_run(args)
+    algo = args.algo or recorded.get("algorithm")
+    if algo is None:
+        raise ConfigError(f"--algo is required (one of: {', '.join(ALGORITHMS)}), except with --resume "
+                          "--run-dir DIR of a run that has one")
+    preset = args.preset or recorded.get("preset") or "4v2-calm"
+    seed = args.seed if args.seed is not None else int(recorded.get("trainer", {}).get("seed", 0))
+    run_dir = args.run_dir or f"runs/{algo}-{preset}-s{seed}"
     if args.resume and not os.path.exists(os.path.join(run_dir, "checkpoint.pt")):
         print(f"samarl: no checkpoint in {run_dir} to resume from: starting a new run there", file=sys.stderr)
+    if recorded and seed != int(recorded["trainer"]["seed"]):
+        raise ConfigError(f"cannot resume {run_dir}: seed (--seed): the run has {recorded['trainer']['seed']}, "
+                          f"given {seed}")
     summary = train(
-        args.algo, args.preset, seed=args.seed, run_dir=run_dir,
+        algo, preset, seed=seed, run_dir=run_dir,
         total_env_steps=args.steps, num_envs=args.num_envs, eval_episodes=args.eval_episodes,
         scenario_overrides=_overrides(args.overrides), algo_overrides=_overrides(args.algo_overrides),
         trainer_overrides=trainer_overrides, device=args.device, resume=args.resume,
     )
     print(json.dumps(summary, indent=2, default=float))
     return 0
+
+
+def _resumed_run(args: argparse.Namespace) -> dict:
+    """run.json of the run `--resume --run-dir DIR` continues (its algorithm, preset and seed stand
+    in for the options not given), or {} for a new run."""
+    from samarl.experiments.runs import RUN_JSON, read_json
+
+    if not (args.resume and args.run_dir and os.path.exists(os.path.join(args.run_dir, "checkpoint.pt"))):
+        return {}
+    return read_json(os.path.join(args.run_dir, RUN_JSON))
 
 
 def cmd_report(args: argparse.Namespace) -> int:
@@ -294,12 +314,15 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=cmd_evaluate)
     p = sub.add_parser("train", help="train an algorithm on a preset (resumable)")
     _add_common(p)
-    p.add_argument("--algo", required=True, metavar="ALGO", help=f"one of: {', '.join(ALGORITHMS)}")
+    # With --resume --run-dir, the run's own algorithm, preset, seed, scenario, worlds and
+    # hyperparameters are used where not given (and a contradicting one is refused).
+    p.set_defaults(preset=None, seed=None)
+    p.add_argument("--algo", metavar="ALGO", help=f"one of: {', '.join(ALGORITHMS)} (required for a new run)")
     p.add_argument("--steps", type=_count, default=100_000, help="environment steps (transitions summed over envs)")
     p.add_argument("--num-envs", type=_count, default=None,
                    help="worlds stepped together (default: the algorithm's, 256 for samarl and mappo, 16 for the "
                         "off-policy algorithms)")
-    p.add_argument("--eval-episodes", type=_count, default=20)
+    p.add_argument("--eval-episodes", type=_count, default=None, help="episodes per evaluation (default 20)")
     p.add_argument("--run-dir", help="run directory (default runs/ALGO-PRESET-sSEED)")
     p.add_argument("--resume", action="store_true", help="continue from the run directory's last checkpoint")
     p.add_argument("--algo-set", dest="algo_overrides", action="append", metavar="KEY=VALUE",

@@ -77,3 +77,17 @@ def test_resume_keeps_the_recorded_settings_and_refuses_contradicting_ones(train
         train("mappo", "4v2-calm", total_env_steps=192, resume=True, scenario_overrides={"reward.w_track": 2.0}, **common)
     summary = train("mappo", "4v2-calm", total_env_steps=192, resume=True, algo_overrides={"rollout_length": 4}, **common)
     assert summary["env_steps"] == 192
+
+
+def test_train_resume_from_the_command_line_needs_only_the_run_directory(tmp_path, capsys):
+    run = tmp_path / "run"
+    assert main(["train", "--algo", "mappo", "--preset", "4v2-calm", "--set", "reward.w_track=2.0", "--seed", "3",
+                 "--steps", "64", "--num-envs", "8", "--eval-episodes", "1", "--run-dir", str(run),
+                 "--algo-set", "rollout_length=4", "--trainer-set", "eval_interval=0"]) == 0
+    capsys.readouterr()
+    assert main(["train", "--resume", "--run-dir", str(run), "--steps", "128"]) == 0
+    assert '"env_steps": 128' in capsys.readouterr().out
+    assert main(["train", "--resume", "--run-dir", str(run), "--steps", "192", "--seed", "4"]) == 2
+    assert "seed (--seed): the run has 3, given 4" in capsys.readouterr().err
+    assert main(["train", "--steps", "64"]) == 2
+    assert "--algo is required" in capsys.readouterr().err

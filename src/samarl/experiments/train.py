@@ -28,7 +28,7 @@ from samarl.env.config import ConfigError, dotted_to_nested, format_validation_e
 from samarl.env.factory import resolve_config
 from samarl.env.tracking_env import TrackingEnv
 from samarl.experiments.evaluate import run_episodes
-from samarl.experiments.runs import RUN_JSON, SCENARIO_JSON, read_json, write_json_atomic
+from samarl.experiments.runs import RUN_JSON, SCENARIO_JSON, read_json, read_scenario, write_json_atomic
 
 EVAL_SEED_OFFSET = 1_000_000
 """Evaluation worlds are drawn from seeds far from every training seed (disjoint by construction)."""
@@ -101,7 +101,7 @@ def train(
     run_dir: str | os.PathLike = "runs/default",
     total_env_steps: int = 100_000,
     num_envs: int | None = None,
-    eval_episodes: int = 20,
+    eval_episodes: int | None = None,
     scenario_overrides: Mapping[str, Any] | None = None,
     algo_overrides: Mapping[str, Any] | None = None,
     trainer_overrides: Mapping[str, Any] | None = None,
@@ -111,7 +111,9 @@ def train(
 ) -> dict[str, Any]:
     """Train `algorithm` on `preset`; returns the trainer's summary. `num_envs` None: the run's own
     when resuming, else the algorithm's `default_num_envs` (256 on the on-policy core, 16 for the
-    off-policy algorithms). A resumed run must be of the same algorithm, preset and scenario."""
+    off-policy algorithms); `eval_episodes` None: the run's own, else 20. A resumed run keeps its
+    recorded scenario and hyperparameters where none are given, and must be of the same
+    algorithm, preset and scenario."""
     # The trainer settings that the arguments set, and that build the worlds (training and evaluation):
     # an override of one would leave the worlds built for the argument's value.
     taken = {"total_env_steps": "total_env_steps (--steps)", "num_envs": "num_envs (--num-envs)",
@@ -122,10 +124,14 @@ def train(
                           f"arguments, set them there: {', '.join(taken[k] for k in clashes)}")
     run_dir = Path(run_dir)
     resuming = resume and (run_dir / "checkpoint.pt").exists()
-    if num_envs is None:  # a resumed run keeps its worlds; a new one takes the algorithm's
-        recorded = read_json(run_dir / RUN_JSON).get("trainer", {}).get("num_envs") if resuming else None
-        num_envs = int(recorded) if recorded else algorithm_class(algorithm).default_num_envs
-    cfg = resolve_config(preset, scenario_overrides)
+    # A resumed run keeps its worlds and evaluation episodes; a new one takes the algorithm's worlds and 20.
+    recorded = read_json(run_dir / RUN_JSON).get("trainer", {}) if resuming else {}
+    if num_envs is None:
+        num_envs = int(recorded.get("num_envs") or algorithm_class(algorithm).default_num_envs)
+    if eval_episodes is None:
+        eval_episodes = int(recorded.get("eval_episodes") or 20)
+    # A resumed run without --set trains on the scenario it recorded (its overrides included).
+    cfg = read_scenario(run_dir) if resuming and not scenario_overrides else resolve_config(preset, scenario_overrides)
     env = TrackingEnv(cfg, num_envs=num_envs, device=device, seed=seed, autoreset=True)
     eval_env = TrackingEnv(cfg, num_envs=eval_episodes, device=device, seed=EVAL_SEED_OFFSET + seed)
     evaluate = tracking_evaluator(eval_env, EVAL_SEED_OFFSET + seed)
