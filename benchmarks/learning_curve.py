@@ -27,6 +27,7 @@ import argparse
 import json
 import math
 import multiprocessing
+import shutil
 import sys
 from pathlib import Path
 from typing import Any, Sequence
@@ -65,6 +66,8 @@ def run_one(job: dict[str, Any]) -> dict[str, Any]:
     done = run_dir / "summary.json"
     if done.exists():
         return json.loads(done.read_text())
+    if run_dir.exists() and not (run_dir / "checkpoint.pt").exists():
+        shutil.rmtree(run_dir)  # the logs of a run killed before its first checkpoint: it starts afresh
     summary = train(
         job["algo"], job["preset"], seed=job["seed"], run_dir=run_dir, total_env_steps=job["steps"],
         num_envs=job["num_envs"], eval_episodes=job["eval_episodes"], scenario_overrides=job["set"],

@@ -140,8 +140,9 @@ def _resumed_run(args: argparse.Namespace) -> dict:
     in for the options not given), or {} for a new run."""
     from samarl.experiments.runs import RUN_JSON, read_json
 
-    if not (args.resume and args.run_dir and os.path.exists(os.path.join(args.run_dir, "checkpoint.pt"))):
-        return {}
+    if not (args.resume and args.run_dir and os.path.exists(os.path.join(args.run_dir, "checkpoint.pt"))
+            and os.path.exists(os.path.join(args.run_dir, RUN_JSON))):
+        return {}  # a new run, or a damaged one whose missing run.json train() names
     return read_json(os.path.join(args.run_dir, RUN_JSON))
 
 

@@ -54,3 +54,9 @@ def test_view_refuses_trajectories_of_other_worlds(trained_run, capsys):
     (trained_run / "eval_final.json").write_text(json.dumps(record))
     assert main(["view", str(trained_run)]) == 2
     assert "does not start in the worlds of seed 5" in capsys.readouterr().err
+
+
+def test_view_of_a_folder_that_does_not_exist_says_so(tmp_path, capsys):
+    assert main(["view", str(tmp_path / "missing")]) == 2
+    err = capsys.readouterr().err
+    assert f"{tmp_path / 'missing'} does not exist" in err and err.count("\n") == 1

@@ -175,6 +175,8 @@ def ensure_trajectories(run_dir: str | os.PathLike, *, device: str = "cpu", prog
     """The eval_final.json record of `run_dir`, evaluating first where trajectories.npz is missing:
     with the episodes and seed of an existing eval_final.json, else with the defaults."""
     run_dir = Path(run_dir)
+    if not run_dir.is_dir():
+        raise RunError(f"{run_dir} does not exist" if not run_dir.exists() else f"{run_dir} is a file, not a run directory")
     if (run_dir / TRAJECTORIES).exists() and (run_dir / EVAL_FINAL).exists():
         return read_json(run_dir / EVAL_FINAL)
     previous = read_json(run_dir / EVAL_FINAL) if (run_dir / EVAL_FINAL).exists() else None
