@@ -62,11 +62,11 @@ def tracking_evaluator(env: TrackingEnv, seed: int):
 
 
 
-def check_resumable(run_dir: Path, algorithm: str, preset: str, scenario: dict[str, Any], num_envs: int) -> None:
-    """Refuse to resume the run in `run_dir` with settings that contradict its records (run.json,
-    scenario.json), naming both values: a checkpoint of one algorithm or scenario would otherwise
-    be read into another and fail deep inside, or train on worlds it was not trained on."""
-    meta = read_json(run_dir / RUN_JSON)
+def check_resumable(run_dir: Path, meta: Mapping[str, Any], algorithm: str, preset: str, scenario: dict[str, Any],
+                    num_envs: int) -> None:
+    """Refuse to resume the run in `run_dir` (its run.json: `meta`) with settings that contradict its
+    records, naming both values: a checkpoint of one algorithm or scenario would otherwise be read
+    into another and fail deep inside, or train on worlds it was not trained on."""
     recorded = {"algorithm (--algo)": meta.get("algorithm"), "preset (--preset)": meta.get("preset"),
                 "num_envs (--num-envs)": meta.get("trainer", {}).get("num_envs")}
     given = {"algorithm (--algo)": algorithm, "preset (--preset)": preset, "num_envs (--num-envs)": num_envs}
@@ -79,10 +79,11 @@ def check_resumable(run_dir: Path, algorithm: str, preset: str, scenario: dict[s
                           "or train into a new --run-dir")
 
 
-def resumed_algorithm_settings(run_dir: Path, algorithm: str, overrides: Mapping[str, Any] | None) -> dict[str, Any]:
-    """The hyperparameters a resumed run continues with: those run.json recorded. An override that
-    repeats a recorded value is accepted; one that contradicts it is refused, naming both."""
-    recorded = dict(read_json(run_dir / RUN_JSON).get("algorithm_config") or {})
+def resumed_algorithm_settings(run_dir: Path, meta: Mapping[str, Any], algorithm: str,
+                               overrides: Mapping[str, Any] | None) -> dict[str, Any]:
+    """The hyperparameters a resumed run continues with: those its run.json (`meta`) recorded. An
+    override that repeats a recorded value is accepted; one that contradicts it is refused, naming both."""
+    recorded = dict(meta.get("algorithm_config") or {})
     if overrides:
         given = algorithm_config(algorithm, {**recorded, **overrides}).model_dump(mode="json")
         clashes = [f"{key}: the run has {recorded.get(key)!r}, given {given[key]!r}"
@@ -125,21 +126,22 @@ def train(
     run_dir = Path(run_dir)
     resuming = resume and (run_dir / "checkpoint.pt").exists()
     # A resumed run keeps its worlds and evaluation episodes; a new one takes the algorithm's worlds and 20.
-    recorded = read_json(run_dir / RUN_JSON).get("trainer", {}) if resuming else {}
+    meta = read_json(run_dir / RUN_JSON) if resuming else {}
+    recorded = meta.get("trainer", {})
     if num_envs is None:
         num_envs = int(recorded.get("num_envs") or algorithm_class(algorithm).default_num_envs)
     if eval_episodes is None:
         eval_episodes = int(recorded.get("eval_episodes") or 20)
     # A resumed run without --set trains on the scenario it recorded (its overrides included).
     cfg = read_scenario(run_dir) if resuming and not scenario_overrides else resolve_config(preset, scenario_overrides)
+    if resuming:  # refused before any world is built
+        check_resumable(run_dir, meta, algorithm, preset, cfg.model_dump(mode="json"), num_envs)
+        algo_settings = resumed_algorithm_settings(run_dir, meta, algorithm, algo_overrides)
+    else:
+        algo_settings = {**TRACKING_ALGO_DEFAULTS, **(algo_overrides or {})}
     env = TrackingEnv(cfg, num_envs=num_envs, device=device, seed=seed, autoreset=True)
     eval_env = TrackingEnv(cfg, num_envs=eval_episodes, device=device, seed=EVAL_SEED_OFFSET + seed)
     evaluate = tracking_evaluator(eval_env, EVAL_SEED_OFFSET + seed)
-    if resuming:
-        check_resumable(run_dir, algorithm, preset, cfg.model_dump(mode="json"), num_envs)
-        algo_settings = resumed_algorithm_settings(run_dir, algorithm, algo_overrides)
-    else:
-        algo_settings = {**TRACKING_ALGO_DEFAULTS, **(algo_overrides or {})}
     algo = make_algorithm(algorithm, env.spec, algo_settings, device=device, seed=seed)
     if resuming:
         trainer = Trainer.resume(run_dir, algo, env, evaluate, total_env_steps=total_env_steps)
