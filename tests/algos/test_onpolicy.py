@@ -212,6 +212,15 @@ def test_learning_rates_anneal_linearly_with_the_trainers_progress():
     assert fixed.actor_optim.param_groups[0]["lr"] == fixed.config.actor_lr
 
 
+def test_a_late_anneal_holds_the_rate_then_falls_linearly_to_zero():
+    algo = make_algorithm("samarl", SPEC, {**SAMARL_SMALL, "actor_lr": 1e-3, "anneal_lr": True, "anneal_start": 0.6})
+    for progress, lr in ((0.0, 1e-3), (0.6, 1e-3), (0.8, 5e-4), (0.9, 2.5e-4), (1.0, 0.0)):
+        algo.set_progress(progress)
+        assert algo.actor_optim.param_groups[0]["lr"] == pytest.approx(lr, abs=1e-12), progress
+    with pytest.raises(ValueError, match="anneal_start"):
+        make_algorithm("samarl", SPEC, {**SAMARL_SMALL, "anneal_start": 1.0})
+
+
 def test_samarl_fuses_the_paths_advantages_with_the_dominant_scene_weight():
     algo = make_algorithm("samarl", SPEC, SAMARL_SMALL)
     adv = torch.tensor([[1.0, 0.0], [1.0, 0.0], [0.0, 2.0]])  # (A_scene, A_general)

@@ -25,8 +25,9 @@ What the core does for every algorithm on it (each a switch in `OnPolicyConfig`)
   rewards of any scale.
 - **Gaussian policy with a learned, state-independent std**, actions clipped to [-1, 1] for the
   environment and the ratio taken on the unclipped sample (as `samarl.algos.mappo`).
-- **Linear learning-rate annealing** to zero over the run, when the trainer reports progress
-  (`set_progress`).
+- **Linear learning-rate annealing** to zero, when the trainer reports progress (`set_progress`):
+  over the whole run, or held constant for the first `anneal_start` of it and then falling to zero
+  over the rest (the "stable, then decay" schedule: fast learning early, a settled policy at the end).
 - **Truncation bootstraps** from the episode's final state (`final_obs`), termination cuts.
 
 The collection cost is one batched forward of the actor per step; nothing loops over worlds or
@@ -65,6 +66,8 @@ class OnPolicyConfig(StrictModel):
     actor_lr: float = Field(3e-4, gt=0.0)
     critic_lr: float = Field(3e-4, gt=0.0)
     anneal_lr: bool = Field(True, description="learning rates fall linearly to 0 over the run (trainer progress)")
+    anneal_start: float = Field(0.0, ge=0.0, lt=1.0, description="with anneal_lr: the share of the run at the "
+                                "full rate before the linear fall to 0 begins (0: the fall spans the run)")
     adam_eps: float = Field(1e-5, gt=0.0)
     max_grad_norm: float | None = Field(0.5, gt=0.0, description="gradient-norm clip; None turns it off")
     hidden: tuple[int, ...] = Field((128, 128), min_length=1, description="MLP widths of the actor")
@@ -349,7 +352,8 @@ class OnPolicyAlgorithm(AlgorithmBase, abc.ABC):
         """The trainer's share of the budget done, in [0, 1]: the learning rates' annealing."""
         self.progress = min(max(float(fraction), 0.0), 1.0)
         if self.config.anneal_lr:
-            scale = max(1.0 - self.progress, 0.0)
+            start = self.config.anneal_start
+            scale = min((1.0 - self.progress) / (1.0 - start), 1.0)
             for optim, lr in ((self.actor_optim, self.config.actor_lr), (self.critic_optim, self.config.critic_lr)):
                 for group in optim.param_groups:
                     group["lr"] = lr * scale
