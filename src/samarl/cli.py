@@ -234,6 +234,19 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     return 1 if result.failed else 0
 
 
+def cmd_robustness(args: argparse.Namespace) -> int:
+    from samarl.experiments.robustness import robustness
+
+    command = "samarl robustness " + " ".join(args.runs) + f" --out {args.out} --episodes {args.episodes}"
+    result = robustness(args.runs, args.out, episodes=args.episodes, workers=args.workers, command=command)
+    for block in result["policies"]:
+        print(f"{block['label']} on {block['scenario']} ({len(block['seeds'])} seeds):")
+        for line in block["goals"]:
+            print(f"  {line}")
+    print(f"written to {os.path.join(args.out, 'robustness.md')} and robustness.json")
+    return 0
+
+
 def _add_pipeline_commands(sub: "argparse._SubParsersAction[argparse.ArgumentParser]") -> None:
     """eval, view and sweep (docs/pipeline.md)."""
     p = sub.add_parser("export", help="write a run's trained policy alone (networks and normalisers, kilobytes, "
@@ -262,6 +275,13 @@ def _add_pipeline_commands(sub: "argparse._SubParsersAction[argparse.ArgumentPar
     p.add_argument("--device", default="cpu")
     p.add_argument("--threads", type=_count, default=1, help="torch CPU threads")
     p.set_defaults(func=cmd_view)
+    p = sub.add_parser("robustness", help="trained runs and the scripted controller under packet loss, dying "
+                                          "AUVs, stronger currents, a weaker sonar and the ideal network (resumable)")
+    p.add_argument("runs", metavar="RUN", nargs="+", help="trained run directories (one per algorithm and seed)")
+    p.add_argument("--out", default="docs/results/robustness", help="output folder (robustness.md, robustness.json)")
+    p.add_argument("--episodes", type=_count, default=20, help="unseen worlds per seed and condition (default 20)")
+    p.add_argument("--workers", type=_count, default=1, help="evaluations at once (processes)")
+    p.set_defaults(func=cmd_robustness)
     p = sub.add_parser("sweep", help="train and evaluate a grid of runs (algorithm x preset x seed); resumable")
     p.add_argument("--grid", help="TOML grid file (docs/pipeline.md); the options below replace its values")
     p.add_argument("--out", default="runs/sweep", help="sweep directory (default runs/sweep)")

@@ -81,6 +81,8 @@ def _same(a, b) -> bool:
         return all(_same(getattr(a, f), getattr(b, f)) for f, _ in a._fields())
     if isinstance(a, tuple):
         return all(_same(x, y) for x, y in zip(a, b))
+    if a is None or b is None:  # an optional state (the deaf spells of network.loss)
+        return a is b
     return a.dtype == b.dtype and a.shape == b.shape and torch.equal(a.nan_to_num(7.5), b.nan_to_num(7.5))
 
 

@@ -216,3 +216,38 @@ def test_followers_draw_their_ring_from_the_phase_their_last_loc_request_brought
     angle = env.ring_phase + 2 * math.pi * env.ring_slot / env.ring_group
     ring = env.ring_points() - env.track.x[..., :3]
     assert torch.allclose(ring[..., :2], env.cfg.reward.d_target_m * torch.stack([angle.cos(), angle.sin()], -1), atol=1e-4)
+
+
+def test_a_failed_lc_auv_is_replaced_by_a_new_one_within_the_silence_it_waits():
+    env = samarl.make_env("12v4-calm", num_envs=3, seed=4, episode={"max_steps": 60, "failed_heads": 1, "fail_at_step": 10})
+    policy = ScriptedController.for_env(env)
+    r = env.reset()
+    heads, alive = [], []
+    while not r.truncated.all():
+        r = env.step(policy(r.obs))
+        heads.append(r.info["roles"].clone().bool())
+        alive.append(env.alive.clone())
+    heads, alive = torch.stack(heads), torch.stack(alive)  # [T, B, N]
+    first_heads = heads[9] & alive[9]
+    lowest = first_heads.float().argmax(-1)  # the head of lowest index, the one the fault takes
+    assert not alive[10, torch.arange(3), lowest].any()  # it died at step 11
+    assert (alive[10].sum(-1) == env.n_agents - 1).all()  # and no one else
+    live_heads = (heads & alive).sum(-1)  # [T, B]
+    assert (live_heads[10] == env.n_clusters - 1).all()
+    limit = 10 + int((env.network.silence_s + env.network.cycle) / env.dt)
+    assert (live_heads[limit] == env.n_clusters).all()  # a new LC-AUV in that cluster
+
+
+def test_failed_followers_are_drawn_among_the_followers_and_faults_are_bounded():
+    env = samarl.make_env("12v4-calm", num_envs=8, seed=2, episode={"max_steps": 30, "failed_followers": 3, "fail_at_step": 5})
+    policy = ScriptedController.for_env(env)
+    r = env.reset()
+    for t in range(6):
+        before = r.info.get("roles")
+        r = env.step(policy(r.obs))
+    died = ~env.alive
+    assert (died.sum(-1) == 3).all()
+    assert not (died & before.bool()).any()  # no LC-AUV among them
+    assert len({tuple(row.tolist()) for row in died}) > 1  # drawn per world
+    with pytest.raises(ConfigError, match="switch off 5 AUVs"):
+        load_config("4v2-calm", {"episode.failed_heads": 2, "episode.failed_followers": 3})

@@ -50,13 +50,14 @@ import torch
 
 from samarl.comms import quantize as qz
 from samarl.comms.beacons import BeaconType, bit_length
-from samarl.comms.channel import GilbertElliottState, sample_delivery, sound_speed_m_s
+from samarl.comms.channel import GilbertElliottState, sample_delivery, sound_speed_m_s, step_two_state, two_state_rates
 from samarl.comms.config import ChannelConfig, NetworkConfig
 from samarl.comms.network import (
     HeadView, Network, NetworkInput, NetworkOutput, cluster_of_agents, cluster_of_targets, naive_broadcast_bits,
 )
 from samarl.comms.roles import HEAD, elect_heads, expected_delivery, follower_rank, link_quality_degree, role_of_agents
 from samarl.comms.schedule import Schedule, ScheduleError, aloha_start_times, build_schedule
+from samarl.env.seeding import independent_seeds
 from samarl.tensorstate import TensorState
 from samarl.world.tensorops import as_float, gt, le
 from samarl.world.tensorops import ge as geq
@@ -178,6 +179,7 @@ class AcousticState(TensorState):
     link_tries: torch.Tensor  # [B, R, R] receptions tried on each directed link (receiver alive)
     link_delivered: torch.Tensor  # [B, R, R] of those, delivered
     bits_total: torch.Tensor  # [B, R] bits sent by each node since the reset
+    deaf: torch.Tensor | None = None  # [B, R] bool, the receiver is in a deaf spell (network.loss.burst; else None)
 
 
 class AcousticNetwork(Network):
@@ -205,6 +207,14 @@ class AcousticNetwork(Network):
         self.sound_speed = sound_speed_m_s(self.channel)
         self.reach_s = arena_reach_m(arena_size_m, depth_m) / self.sound_speed
         self.silence_s = cfg.roles.silence_cycles * self.cycle
+        self.loss = cfg.loss
+        # The extra loss draws from a generator of its own, so the worlds' other draws (currents,
+        # targets, sonar, the channel itself) stay those of the same worlds without it: a condition
+        # with loss is compared with the nominal one on paired worlds. Seeded by `reseed`.
+        self.loss_generator = torch.Generator(device=generator.device) if cfg.loss.active else None
+        # Deaf spells step once per policy step: a spell of L cycles lasts L * cycle / dt steps.
+        self._deaf_rates = (two_state_rates(cfg.loss.burst, max(cfg.loss.burst_mean_cycles * self.cycle / self.dt, 1.0))
+                            if cfg.loss.burst > 0.0 else None)
         N, C = n_agents, self.n_clusters
         self.R, self.usv = N + 1, N
         self.usv_pos = torch.tensor(cfg.usv_position_m, dtype=torch.float32, device=dev)  # [3]
@@ -272,6 +282,23 @@ class AcousticNetwork(Network):
         self.state = self._blank(num_envs)
 
     # ------------------------------------------------------------------ state
+    def _loss_draws(self, *shape: int) -> torch.Tensor:
+        """U(0, 1) draws of the extra loss's generator, on the network's device."""
+        g = self.loss_generator
+        return torch.rand(shape, generator=g, device=g.device).to(self.device)
+
+    def reseed(self, seed: int) -> None:
+        if self.loss_generator is not None:
+            self.loss_generator.manual_seed(independent_seeds(seed, 1)[0])
+
+    def random_state(self) -> torch.Tensor | None:
+        return None if self.loss_generator is None else self.loss_generator.get_state()
+
+    def set_random_state(self, state: torch.Tensor) -> None:
+        if self.loss_generator is None:
+            super().set_random_state(state)
+        self.loss_generator.set_state(state)
+
     def _blank(self, k: int) -> AcousticState:
         N, M, C, S, R, dev = self.n_agents, self.n_targets, self.n_clusters, self.S, self.R, self.device
         f = lambda *shape: torch.zeros(*shape, device=dev)  # noqa: E731
@@ -287,6 +314,7 @@ class AcousticNetwork(Network):
             buf_delivered=boolean(k, S, R), buf_complete_s=f(k, S, R), buf_send_s=f(k, S), buf_sender=long(k, S),
             buf_reply=f(k, S, REPLY_WIDTH), buf_task=f(k, C, self.P, TASK_WIDTH), tally=f(k, len(LINK_CLASSES), len(TALLY_COLUMNS)),
             link_tries=f(k, R, R), link_delivered=f(k, R, R), bits_total=f(k, R),
+            deaf=boolean(k, R) if self._deaf_rates is not None else None,
         )
 
     def _cycle_starts(self, k: int) -> torch.Tensor:
@@ -320,6 +348,8 @@ class AcousticNetwork(Network):
         fresh.task_est = torch.gather(est, 1, fresh.task_target.unsqueeze(-1).expand(k, N, 8))
         fresh.task_phase = torch.gather(qz.quantize_ring_phase(inp.head_ring_phase[env_ids]), 1, fresh.task_target)
         fresh.ge = GilbertElliottState.stationary((k, self.R, self.R), self.channel, self.generator, self.device)
+        if fresh.deaf is not None:  # from the chain's stationary law
+            fresh.deaf = self._loss_draws(k, self.R) < self.loss.burst
         self.state.assign_(env_ids, fresh)
         everyone = torch.ones(k, self.n_clusters, dtype=torch.bool, device=self.device)
         self._elect(env_ids, everyone, inp, launch=True)
@@ -389,6 +419,9 @@ class AcousticNetwork(Network):
     def _presumed(self, t: torch.Tensor, head_of: torch.Tensor, stamp: torch.Tensor) -> torch.Tensor:
         return ((t.unsqueeze(-1) - stamp < self.silence_s) | (head_of == self._agent_index)) & (head_of >= 0)
 
+    def heads(self, alive: torch.Tensor) -> torch.Tensor:
+        return (role_of_agents(self.state.head, self.n_agents) == HEAD) & alive
+
     def learns_decision_now(self, alive: torch.Tensor) -> torch.Tensor:
         """Only the LC-AUVs know their own decision before a Loc_Request carries it."""
         return (role_of_agents(self.state.head, self.n_agents) == HEAD) & alive
@@ -452,6 +485,8 @@ class AcousticNetwork(Network):
         advance = t > st.last_time_s  # [B]; a second call at the same time only reads
         st.last_time_s = torch.where(advance, t, st.last_time_s)
         st.own_pos = torch.where(advance.view(B, 1, 1), inp.pos_est, st.own_pos)
+        if st.deaf is not None:
+            st.deaf = torch.where(advance.unsqueeze(-1), step_two_state(st.deaf, *self._deaf_rates, self.loss_generator), st.deaf)
         elected = self._check_heads(inp, t, advance)
 
         # The cycles: roll the slot starts when a new cycle begins; absolute times [B, S, 3].
@@ -608,6 +643,11 @@ class AcousticNetwork(Network):
         )
         listening = take(alive_all, fb) & (rid != snd.unsqueeze(-1))  # [K, R]
         delivered = delivered & (hits == 0) & listening
+        if self.loss.active:  # the extra loss of network.loss: uniform, and receivers in a deaf spell
+            lost = self._loss_draws(K, R) < self.loss.uniform
+            if st.deaf is not None:
+                lost |= take(st.deaf, fb)
+            delivered = delivered & ~lost
         overlapped = (hits > 0) | (busy & self.channel.half_duplex)
         # Burst states back, one row per (world, sender): the last of its packets this step.
         order = torch.arange(K, device=dev)

@@ -181,23 +181,31 @@ class GilbertElliottState(TensorState):
         return cls(bad=_rand(shape, generator, device) < cfg.burst_fraction)
 
 
-def gilbert_elliott_rates(cfg: ChannelConfig) -> tuple[float, float]:
-    """Per-packet transition probabilities (p_good->bad, p_bad->good) of the two-state chain.
+def two_state_rates(share: float, mean_length: float) -> tuple[float, float]:
+    """Transition probabilities (p_good->bad, p_bad->good) per draw of a two-state chain whose bad
+    spells last `mean_length` draws on average and take `share` of the time in the long run.
 
-    Gilbert (1960), Elliott (1963): a burst ends with probability 1/L per packet (mean length L),
-    and p_gb = pi_B p_bg / (1 - pi_B) makes the stationary share of bad packets pi_B.
+    Gilbert (1960), Elliott (1963): a spell ends with probability 1/L per draw (mean length L), and
+    p_gb = pi_B p_bg / (1 - pi_B) makes the stationary share of bad draws pi_B.
     """
-    p_bg = 1.0 / cfg.burst_mean_packets
-    p_gb = cfg.burst_fraction * p_bg / (1.0 - cfg.burst_fraction)
-    return p_gb, p_bg
+    p_bg = 1.0 / mean_length
+    return min(share * p_bg / (1.0 - share), 1.0), p_bg
+
+
+def gilbert_elliott_rates(cfg: ChannelConfig) -> tuple[float, float]:
+    """Per-packet transition probabilities (p_good->bad, p_bad->good) of the channel's noise bursts."""
+    return two_state_rates(cfg.burst_fraction, cfg.burst_mean_packets)
+
+
+def step_two_state(bad: torch.Tensor, p_gb: float, p_bg: float, generator: torch.Generator) -> torch.Tensor:
+    """One draw later: good -> bad with p_gb, bad -> good with p_bg (bad [...] bool)."""
+    u = _rand(bad.shape, generator, bad.device)
+    return (bad & (u >= p_bg)) | (~bad & (u < p_gb))  # torch.where(bad, ., .), in bool ops
 
 
 def step_gilbert_elliott(state: GilbertElliottState, cfg: ChannelConfig, generator: torch.Generator) -> GilbertElliottState:
     """One packet later: good -> bad with p_gb, bad -> good with p_bg."""
-    p_gb, p_bg = gilbert_elliott_rates(cfg)
-    u = _rand(state.bad.shape, generator, state.bad.device)
-    bad = state.bad
-    return GilbertElliottState(bad=(bad & (u >= p_bg)) | (~bad & (u < p_gb)))  # torch.where(bad, ., .), in bool ops
+    return GilbertElliottState(bad=step_two_state(state.bad, *gilbert_elliott_rates(cfg), generator))
 
 
 def sample_delivery(

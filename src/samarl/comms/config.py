@@ -116,6 +116,26 @@ class AllocationConfig(StrictModel):
     )
 
 
+class PacketLossConfig(StrictModel):
+    """Packet loss on top of the acoustic channel, for robustness studies: a fault the channel
+    model does not produce by itself (a failing modem, interference from outside the model).
+
+    `uniform`: every reception is lost independently with this probability. `burst`: every
+    receiver (each AUV and the USV-GC) goes deaf in spells (a two-state Gilbert-Elliott chain
+    stepped once per policy step), which last `burst_mean_cycles` beacon cycles on average and take
+    this share of the time in the long run; while deaf it decodes nothing. Both at 0 (the default):
+    no extra loss, and no random draws, so the channel is exactly the model's.
+    """
+
+    uniform: float = Field(0.0, ge=0.0, lt=1.0, description="probability that any reception is lost")
+    burst: float = Field(0.0, ge=0.0, lt=1.0, description="long-run share of time each receiver is deaf")
+    burst_mean_cycles: float = Field(3.0, ge=1.0, description="mean length of a deaf spell [beacon cycles]")
+
+    @property
+    def active(self) -> bool:
+        return self.uniform > 0.0 or self.burst > 0.0
+
+
 class NetworkConfig(StrictModel):
     kind: Literal["ideal", "acoustic"] = Field(
         "acoustic",
@@ -131,9 +151,15 @@ class NetworkConfig(StrictModel):
     schedule: ScheduleConfig = ScheduleConfig()
     roles: RoleConfig = RoleConfig()
     allocation: AllocationConfig = AllocationConfig()
+    loss: PacketLossConfig = PacketLossConfig()
 
     @model_validator(mode="after")
     def _slots(self) -> "NetworkConfig":
+        if self.kind == "ideal" and self.loss.active:
+            raise ValueError(
+                f"network.loss (uniform={self.loss.uniform}, burst={self.loss.burst}) needs kind='acoustic'; "
+                "the ideal network is lossless by definition"
+            )
         followers = self.max_cluster_size - 1
         if followers > self.schedule.loc_reply_slots:
             raise ValueError(

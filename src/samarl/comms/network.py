@@ -23,7 +23,7 @@ import torch
 
 from samarl.comms.beacons import BeaconType, bit_length
 from samarl.comms.config import NetworkConfig
-from samarl.comms.roles import role_of_agents
+from samarl.comms.roles import HEAD, role_of_agents
 from samarl.tensorstate import TensorState
 
 if TYPE_CHECKING:
@@ -161,6 +161,20 @@ class Network(abc.ABC):
         beacon (alive [B, N]). The ideal network tells everyone instantly."""
         return alive
 
+    @abc.abstractmethod
+    def heads(self, alive: torch.Tensor) -> torch.Tensor:
+        """[B, N] bool: the AUVs that are LC-AUVs now (alive [B, N])."""
+
+    def reseed(self, seed: int) -> None:
+        """Seed the draws the network makes from a generator of its own (none here)."""
+
+    def random_state(self) -> torch.Tensor | None:
+        """The state of that generator, for a checkpoint (None: there is none)."""
+        return None
+
+    def set_random_state(self, state: torch.Tensor) -> None:
+        raise ValueError(f"{type(self).__name__} has no generator of its own to restore")
+
 
 class IdealNetwork(Network):
     """Every node hears every live node of the whole network instantly and without loss.
@@ -204,6 +218,9 @@ class IdealNetwork(Network):
             expected=zeros_b.clone(),
             naive_bits=naive_broadcast_bits(alive, inp.det_valid, self.cfg.schedule.cycle_s, self.dt_s),
         )
+
+    def heads(self, alive: torch.Tensor) -> torch.Tensor:
+        return role_of_agents(self._first_alive_member(alive), alive.shape[1]) == HEAD
 
     def _first_alive_member(self, alive: torch.Tensor) -> torch.Tensor:
         """Head of every cluster under the ideal network: its first live AUV, [B, C] (-1: none)."""

@@ -79,7 +79,15 @@ class EpisodeConfig(StrictModel):
     failed_auvs: list[int] = Field(
         default_factory=list, description="AUVs switched off (a fault) after fail_at_step steps of every episode"
     )
-    fail_at_step: int = Field(0, ge=0, description="steps after which failed_auvs switch off (0: before the first action)")
+    failed_heads: int = Field(
+        0, ge=0, description="LC-AUVs switched off after fail_at_step steps: the heads of that moment, lowest index first"
+    )
+    failed_followers: int = Field(
+        0, ge=0, description="followers switched off after fail_at_step steps, drawn at random among those of that moment"
+    )
+    fail_at_step: int = Field(
+        0, ge=0, description="steps after which the failed AUVs switch off (0: before the first action)"
+    )
 
     @model_validator(mode="after")
     def _teams(self) -> "EpisodeConfig":
@@ -95,7 +103,13 @@ class EpisodeConfig(StrictModel):
             raise ValueError(
                 f"failed_auvs={self.failed_auvs}: need distinct AUV indices in 0..{self.n_auvs - 1}"
             )
-        if self.fail_at_step >= self.max_steps and self.failed_auvs:
+        failing = len(self.failed_auvs) + self.failed_heads + self.failed_followers
+        if failing > self.n_auvs:
+            raise ValueError(
+                f"failed_auvs ({len(self.failed_auvs)}), failed_heads ({self.failed_heads}) and failed_followers "
+                f"({self.failed_followers}) switch off {failing} AUVs; the team has n_auvs={self.n_auvs}"
+            )
+        if self.fail_at_step >= self.max_steps and failing:
             raise ValueError(f"fail_at_step={self.fail_at_step} is not inside an episode of max_steps={self.max_steps}")
         return self
 

@@ -80,11 +80,13 @@ class TrackingEnv:
         self.v_max = cfg.world.auv.max_speed_m_s
         self.layout = ObservationLayout(cfg.perception.k_neighbors)
         self.generator = torch.Generator(device=self.device)
-        self.generator.manual_seed(int(seed) if seed is not None else int(torch.randint(2**31, (1,)).item()))
+        seed = int(seed) if seed is not None else int(torch.randint(2**31, (1,)).item())
+        self.generator.manual_seed(seed)
         self.network = make_network(
             cfg.network, num_envs, self.n_agents, self.n_targets, self.device, arena_size_m=self.arena_size,
             depth_m=cfg.world.arena.depth_max_m, dt_s=self.dt, generator=self.generator,
         )
+        self.network.reseed(seed)
         self.cluster = self.network.cluster  # [N]
         self.n_clusters = self.network.n_clusters
         self.target_cluster = cluster_of_targets(self.n_targets, self.n_clusters).to(self.device)  # [M]
@@ -107,6 +109,7 @@ class TrackingEnv:
         self._row_base = torch.arange(num_envs * self.n_agents, device=self.device).view(num_envs, self.n_agents)
         self._alloc_period_steps = max(1, round(cfg.network.allocation.period_s / self.dt))
         self._failed = torch.as_tensor(cfg.episode.failed_auvs, dtype=torch.long, device=self.device)  # [F]
+        self._faults_scheduled = bool(cfg.episode.failed_auvs or cfg.episode.failed_heads or cfg.episode.failed_followers)
         self._initialised = False
 
     # ------------------------------------------------------------------ sizes
@@ -118,6 +121,7 @@ class TrackingEnv:
     def reset(self, seed: int | None = None) -> StepResult:
         if seed is not None:
             self.generator.manual_seed(int(seed))
+            self.network.reseed(int(seed))
         all_envs = torch.arange(self.num_envs, device=self.device)
         self._sample_worlds(all_envs, first=not self._initialised)
         self._initialised = True
@@ -394,12 +398,16 @@ class TrackingEnv:
             out[name] = getattr(self, name).clone()
         out["metrics"] = self.metrics.state.as_dict()
         out["network"] = self.network.state.as_dict() if self.network.state is not None else None
+        if self.network.random_state() is not None:
+            out["network_generator"] = self.network.random_state()
         return out
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
         if not self._initialised:
             self.reset()  # the layers' states are the templates the saved tensors are read into
         self.generator.set_state(state["generator"])
+        if "network_generator" in state:
+            self.network.set_random_state(state["network_generator"])
         # Copies, not views: the step updates some of these in place, and a state loaded twice
         # (rollouts from one saved state, samarl.experiments.action_gap) must give the same worlds.
         for name in self._TENSOR_STATES:
@@ -417,8 +425,35 @@ class TrackingEnv:
         """Switch AUVs off (a fault): they stop, stop sensing and transmitting, and leave the task."""
         env_ids = torch.as_tensor(env_ids, device=self.device, dtype=torch.long)
         agent_ids = torch.as_tensor(agent_ids, device=self.device, dtype=torch.long)
-        self.alive[env_ids.unsqueeze(-1), agent_ids] = False
+        failing = torch.zeros(len(env_ids), self.n_agents, dtype=torch.bool, device=self.device)
+        failing[:, agent_ids] = True
+        self._switch_off(env_ids, failing)
+
+    def _switch_off(self, env_ids: torch.Tensor, failing: torch.Tensor) -> None:
+        """AUVs `failing [k, N]` of the worlds `env_ids [k]` stop; their heads re-plan the task."""
+        self.alive[env_ids] &= ~failing
         self._allocate(torch.unique(env_ids))
+
+    def _scheduled_faults(self, env_ids: torch.Tensor) -> torch.Tensor:
+        """[k, N] bool, the AUVs of worlds `env_ids` that the episode's faults switch off now: the
+        fixed `failed_auvs`, the `failed_heads` LC-AUVs of lowest index, and `failed_followers`
+        followers drawn at random (the draws only when some are asked for)."""
+        ep, k, N = self.cfg.episode, len(env_ids), self.n_agents
+        alive = self.alive[env_ids]
+        failing = torch.zeros(k, N, dtype=torch.bool, device=self.device)
+        failing[:, self._failed] = True
+        heads = self.network.heads(self.alive)[env_ids] & alive
+        if ep.failed_heads:
+            # Rank the live heads by index (others past them); the first failed_heads of each world fail.
+            index = torch.arange(N, device=self.device).expand(k, N)
+            order = torch.where(heads, index, index + N).argsort(dim=1)[:, :ep.failed_heads]
+            failing |= torch.zeros_like(failing).scatter_(1, order, torch.gather(heads, 1, order))
+        if ep.failed_followers:
+            followers = alive & ~heads & ~failing
+            score = torch.rand((k, N), generator=self.generator, device=self.generator.device).to(self.device)
+            chosen = torch.where(followers, score, torch.full_like(score, -1.0)).topk(ep.failed_followers, dim=1).indices
+            failing |= torch.zeros_like(failing).scatter_(1, chosen, torch.gather(followers, 1, chosen))
+        return failing
 
     # ------------------------------------------------------------------ step
     def step(self, actions: torch.Tensor) -> StepResult:
@@ -426,10 +461,10 @@ class TrackingEnv:
             raise RuntimeError("call reset() before step()")
         actions = as_actions(actions, self.num_envs, self.n_agents, self.device)
         cfg = self.cfg
-        if cfg.episode.failed_auvs:
-            due = self.step_count == cfg.episode.fail_at_step
-            if bool(due.any()):
-                self.fail_agents(torch.nonzero(due).squeeze(-1), self._failed)
+        if self._faults_scheduled:
+            due = torch.nonzero(self.step_count == cfg.episode.fail_at_step).squeeze(-1)
+            if len(due):
+                self._switch_off(due, self._scheduled_faults(due))
         actions = actions.clamp(-1.0, 1.0) * self.alive.unsqueeze(-1)
         approach_before = self._approach_distance()  # the approach shaping's Phi(s), with the assignment in force
 

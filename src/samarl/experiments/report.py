@@ -540,17 +540,12 @@ def write_report(root: str | os.PathLike, out: str | os.PathLike | None = None) 
                               f"from `{rel}/trajectories.npz`: initial, middle and final phase of evaluation episode 0.")
 
     # (e) results.md and results.json
+    from samarl.experiments.runs import write_text_atomic
+
     md = _results_markdown(sweep, written, notes, snapshot_lines)
-    written["results.md"] = [_write_text_atomic(out / "results.md", md)]
-    written["results.json"] = [_write_text_atomic(out / "results.json", json.dumps(_results_json(sweep), indent=1))]
+    written["results.md"] = [write_text_atomic(out / "results.md", md)]
+    written["results.json"] = [write_text_atomic(out / "results.json", json.dumps(_results_json(sweep), indent=1))]
     return written
-
-
-def _write_text_atomic(path: Path, text: str) -> Path:
-    tmp = path.with_name(f".{path.name}.tmp")
-    tmp.write_text(text)
-    os.replace(tmp, path)
-    return path
 
 
 def _results_json(sweep: Sweep) -> dict[str, Any]:
