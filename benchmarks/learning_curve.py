@@ -17,8 +17,8 @@ mean wall time to that point; the steps, episodes and minutes each seed took to 
 `--threshold`; and the scripted controller's accuracy on the same evaluation worlds. An
 "episode" in the batched setting is one world's 400-step episode: env steps / 400.
 
-`--algo-set KEY=VALUE` and `--set KEY=VALUE` apply to every algorithm (an ablation is one
-invocation with its own OUT).
+`--algo-set KEY=VALUE`, `--set KEY=VALUE` and `--trainer-set KEY=VALUE` apply to every algorithm
+(an ablation is one invocation with its own OUT).
 """
 
 from __future__ import annotations
@@ -72,8 +72,8 @@ def run_one(job: dict[str, Any]) -> dict[str, Any]:
         job["algo"], job["preset"], seed=job["seed"], run_dir=run_dir, total_env_steps=job["steps"],
         num_envs=job["num_envs"], eval_episodes=job["eval_episodes"], scenario_overrides=job["set"],
         algo_overrides=job["algo_set"], resume=(run_dir / "checkpoint.pt").exists(), progress=False,
-        trainer_overrides={"eval_interval": job["eval_every"], "checkpoint_interval": job["checkpoint_every"],
-                           "torch_threads": job["threads"]},
+        trainer_overrides={**job["trainer_set"], "eval_interval": job["eval_every"],
+                           "checkpoint_interval": job["checkpoint_every"], "torch_threads": job["threads"]},
     )
     write_json_atomic(done, {k: v for k, v in summary.items() if k != "last_eval"})
     return summary
@@ -207,6 +207,9 @@ def main(argv: Sequence[str] | None = None) -> dict[str, Any]:
     p.add_argument("--threads", type=int, default=1, help="torch threads per run")
     p.add_argument("--algo-set", action="append", default=[], metavar="KEY=VALUE")
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
+    p.add_argument("--trainer-set", action="append", default=[], metavar="KEY=VALUE",
+                   help="trainer settings other than the evaluation and checkpoint intervals and threads "
+                        "(warmup_steps, updates_per_step: the off-policy algorithms' collection)")
     p.add_argument("--out", default="out/learning_curve")
     p.add_argument("--plot", metavar="PNG", help="also draw the curves to this file")
     p.add_argument("--combine", nargs="+", metavar="JSON", help="draw these learning_curve.json files on one "
@@ -222,11 +225,14 @@ def main(argv: Sequence[str] | None = None) -> dict[str, Any]:
     if args.steps < 1 or args.num_envs < 1 or args.eval_every < 1 or args.workers < 1 or args.threads < 1:
         raise SystemExit("--steps, --num-envs, --eval-every, --workers and --threads must be positive")
     out = Path(args.out)
-    scenario, algo_set = parse_sets(args.set), parse_sets(args.algo_set)
+    scenario, algo_set, trainer_set = parse_sets(args.set), parse_sets(args.algo_set), parse_sets(args.trainer_set)
+    fixed = {"eval_interval", "checkpoint_interval", "torch_threads"} & set(trainer_set)
+    if fixed:
+        raise SystemExit(f"--trainer-set {', '.join(sorted(fixed))}: use --eval-every, --checkpoint-every, --threads")
     cfg = resolve_config(args.preset, scenario)  # a bad preset or --set fails here, before any training
     jobs = [{"algo": a, "seed": s, "preset": args.preset, "steps": args.steps, "num_envs": args.num_envs,
              "eval_every": args.eval_every, "eval_episodes": args.eval_episodes, "checkpoint_every": args.checkpoint_every,
-             "threads": args.threads, "set": scenario, "algo_set": algo_set, "run_dir": str(out / a / f"seed{s}")}
+             "threads": args.threads, "set": scenario, "algo_set": algo_set, "trainer_set": trainer_set, "run_dir": str(out / a / f"seed{s}")}
             for a in args.algos for s in args.seeds]
     if args.workers > 1:
         with multiprocessing.get_context("spawn").Pool(args.workers) as pool:
@@ -240,7 +246,7 @@ def main(argv: Sequence[str] | None = None) -> dict[str, Any]:
     result = {
         "preset": args.preset, "num_envs": args.num_envs, "steps": args.steps, "seeds": args.seeds,
         "episode_steps": episode_steps, "threshold": args.threshold, "workers": args.workers, "threads": args.threads,
-        "set": scenario, "algo_set": algo_set, "machine": machine_info(("torch",)),
+        "set": scenario, "algo_set": algo_set, "trainer_set": trainer_set, "machine": machine_info(("torch",)),
         "algorithms": summarise(curves, args.threshold, episode_steps), "scripted": scripted,
     }
     write_json_atomic(out / "learning_curve.json", result)
