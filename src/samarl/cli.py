@@ -138,12 +138,12 @@ def cmd_train(args: argparse.Namespace) -> int:
 def _resumed_run(args: argparse.Namespace) -> dict:
     """run.json of the run `--resume --run-dir DIR` continues (its algorithm, preset and seed stand
     in for the options not given), or {} for a new run."""
-    from samarl.experiments.runs import RUN_JSON, read_json
+    from samarl.experiments.files import RUN_JSON, read_run_json
 
     if not (args.resume and args.run_dir and os.path.exists(os.path.join(args.run_dir, "checkpoint.pt"))
             and os.path.exists(os.path.join(args.run_dir, RUN_JSON))):
         return {}  # a new run, or a damaged one whose missing run.json train() names
-    return read_json(os.path.join(args.run_dir, RUN_JSON))
+    return read_run_json(args.run_dir)
 
 
 def cmd_report(args: argparse.Namespace) -> int:
@@ -278,7 +278,8 @@ def _add_pipeline_commands(sub: "argparse._SubParsersAction[argparse.ArgumentPar
     p = sub.add_parser("robustness", help="trained runs and the scripted controller under packet loss, dying "
                                           "AUVs, stronger currents, a weaker sonar and the ideal network (resumable)")
     p.add_argument("runs", metavar="RUN", nargs="+", help="trained run directories (one per algorithm and seed)")
-    p.add_argument("--out", default="docs/results/robustness", help="output folder (robustness.md, robustness.json)")
+    p.add_argument("--out", default="docs/results", help="output folder: robustness.md, robustness.json and "
+                   "robustness/, one file per evaluation (default docs/results)")
     p.add_argument("--episodes", type=_count, default=20, help="unseen worlds per seed and condition (default 20)")
     p.add_argument("--workers", type=_count, default=1, help="evaluations at once (processes)")
     p.set_defaults(func=cmd_robustness)

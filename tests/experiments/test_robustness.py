@@ -79,7 +79,7 @@ def test_the_command_writes_the_table_and_continues_where_it_stopped(sweep_copy,
         assert head["head_recovery_cycles"]["mean"] >= 0.0 and head["live_accuracy"]["mean"] >= head["accuracy"]["mean"]
     table = (out / "robustness.md").read_text()
     assert "| packet loss, uniform | 30% |" in table and "samarl robustness" in table
-    assert len(list((out / "evaluations").glob("*.json"))) == 12
+    assert len(list((out / "robustness").glob("*.json"))) == 12
 
     def refuse(job):
         raise AssertionError(f"evaluated again: {job['key']}")

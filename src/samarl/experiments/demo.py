@@ -33,7 +33,7 @@ from samarl.experiments.defaults import DEMO_ALGO, DEMO_NUM_ENVS, DEMO_SEEDS, DE
 from samarl.experiments.final_eval import (
     evaluate_baseline, evaluate_run, final_eval_seed, metric_arrays, write_episode_replay,
 )
-from samarl.experiments.runs import EVAL_FINAL, read_json
+from samarl.experiments.runs import EVAL_FINAL, read_json, read_scenario
 from samarl.experiments.stats import mean_ci
 from samarl.experiments.sweep import load_grid, sweep
 from samarl.viz import figures
@@ -56,7 +56,8 @@ def shipped_policy(cfg: ScenarioConfig) -> Path | None:
     path = Path(str(resources.files("samarl") / "pretrained" / f"samarl-{cfg.name}"))
     if not (path / "checkpoint.pt").exists():
         return None
-    if read_json(path / "scenario.json") != cfg.model_dump(mode="json"):
+    # Compared as validated configurations: a field added since it was shipped takes its default.
+    if read_scenario(path).model_dump(mode="json") != cfg.model_dump(mode="json"):
         return None
     return path
 

@@ -46,13 +46,15 @@ def summarize(metrics: dict[str, np.ndarray]) -> dict[str, Summary]:
     return {k: mean_ci(v) for k, v in metrics.items()}
 
 
+RECORDED = ("auv_pos", "target_pos", "assignment", "alive", "ring_points", "scene", "topology", "reward", "roles")
+"""The arrays of a recorded evaluation (trajectories.npz), each [T + 1, B, ...]."""
+
+
 class _Recorder:
     """Positions and roles of every step, for views and the replay."""
 
     def __init__(self, env: TrackingEnv):
-        self.frames: dict[str, list[np.ndarray]] = {
-            k: [] for k in ("auv_pos", "target_pos", "assignment", "alive", "ring_points", "scene", "topology", "reward", "roles")
-        }
+        self.frames: dict[str, list[np.ndarray]] = {k: [] for k in RECORDED}
 
     def add(self, env: TrackingEnv, result) -> None:
         f = self.frames

@@ -31,10 +31,10 @@ from samarl.algos.core.seeding import derive_seed
 from samarl.env.config import ConfigError, ScenarioConfig
 from samarl.env.scripted import ScriptedController, uniform_random_policy
 from samarl.env.tracking_env import TrackingEnv
-from samarl.experiments.evaluate import Policy, run_episodes
+from samarl.experiments.evaluate import RECORDED, Policy, run_episodes
 from samarl.experiments.runs import (
     CHECKPOINT, EVAL_FINAL, SCENARIO_JSON, TRAJECTORIES, RunError, finite_or_none, load_policy, read_json,
-    read_scenario, training_seed, write_json_atomic, write_npz_atomic,
+    read_npz, read_scenario, training_seed, write_json_atomic, write_npz_atomic,
 )
 from samarl.experiments.stats import mean_ci
 from samarl.experiments.train import EVAL_SEED_OFFSET
@@ -203,8 +203,7 @@ def write_episode_replay(
     episodes, seed = int(record["episodes"]), int(record["seed"])
     if not 0 <= episode < episodes:
         raise ConfigError(f"episode {episode} is not one of the {episodes} evaluated episodes (0 to {episodes - 1})")
-    with np.load(run_dir / TRAJECTORIES) as data:
-        traj = {k: data[k] for k in data.files}
+    traj = read_npz(run_dir / TRAJECTORIES, required=RECORDED)
     env = TrackingEnv(read_scenario(run_dir), num_envs=episodes, device=device, seed=seed)
     env.reset(seed=seed)
     if not np.array_equal(env.auv.pos.cpu().numpy(), traj["auv_pos"][0]):

@@ -427,16 +427,13 @@ def snapshot_scene(run: Run):
     from samarl.env.tracking_env import TrackingEnv
     from samarl.viz.scene import scene_from_episode
 
+    from samarl.experiments.files import RunError, read_npz
+
     path = run.path / "trajectories.npz"
     try:
-        with np.load(path) as npz:
-            traj = {k: npz[k] for k in npz.files}
-    except (OSError, ValueError) as exc:
-        raise ReportError(f"{path}: not a readable npz file ({exc})") from None
-    required = ("auv_pos", "target_pos", "assignment", "alive", "ring_points", "topology")
-    missing = [k for k in required if k not in traj]
-    if missing:
-        raise ReportError(f"{path}: lacks {', '.join(missing)}; expected the recorder's arrays [T+1, B, ...]")
+        traj = read_npz(path, required=("auv_pos", "target_pos", "assignment", "alive", "ring_points", "topology"))
+    except RunError as exc:
+        raise ReportError(str(exc)) from None
     if "seed" in traj:
         seed = int(traj.pop("seed"))
     elif run.final is not None and isinstance(run.final.get("seed"), int):

@@ -27,7 +27,7 @@ member has a live LC-AUV again, in beacon cycles. Over seeds: the mean with a 95
 bootstrap interval that stays inside the quantity's range (`samarl.experiments.stats.bootstrap_ci`),
 and the drop from the nominal condition computed per seed, then summarised the same way.
 
-Each evaluation is written to OUT/evaluations/ as it finishes (atomically), so a stopped command
+Each evaluation is written to OUT/robustness/ as it finishes (atomically), so a stopped command
 continues where it stopped; OUT/robustness.json holds every number and OUT/robustness.md the table.
 """
 
@@ -37,6 +37,7 @@ import dataclasses
 import math
 import multiprocessing
 import os
+import re
 from pathlib import Path
 from typing import Any, Sequence
 
@@ -259,14 +260,14 @@ def markdown(result: dict[str, Any]) -> str:
 def _policy_groups(runs: Sequence[str]) -> list[dict[str, Any]]:
     """Learned runs grouped by (algorithm, scenario), then the scripted controller on each
     scenario's seeds."""
-    from samarl.experiments.runs import RUN_JSON, read_json, read_scenario, training_seed
+    from samarl.experiments.runs import read_run_json, read_scenario
 
     groups: dict[tuple[str, str], dict[str, Any]] = {}
     for run in runs:
-        meta, cfg = read_json(Path(run) / RUN_JSON), read_scenario(run)
+        meta, cfg = read_run_json(run), read_scenario(run)
         key = (meta["algorithm"], cfg.model_dump_json())
         group = groups.setdefault(key, {"label": meta["algorithm"], "scenario": cfg, "runs": {}})
-        seed = training_seed(run)
+        seed = meta["trainer"]["seed"]
         if seed in group["runs"]:
             raise ConfigError(f"{run} and {group['runs'][seed]} are both {meta['algorithm']} seed {seed} on "
                               f"{cfg.name}: give one run per seed")
@@ -294,19 +295,18 @@ def robustness(runs: Sequence[str], out: str | os.PathLike, *, episodes: int = 2
         group["conditions"] = conditions(cfg)
         for seed, run in sorted(group["runs"].items()):
             for cond in group["conditions"]:
-                name = f"{group['label']}-{cfg.name}-s{seed}-{len(jobs):03d}.json"
+                name = re.sub(r"[^a-z0-9]+", "-", f"{group['label']} {cfg.name} s{seed} {cond.key}".lower()) + ".json"
                 jobs.append({"run": run, "seed": seed, "eval_seed": final_eval_seed(seed), "episodes": episodes,
                              "scenario": cfg.model_dump(mode="json"), "overrides": cond.overrides,
-                             "path": str(out / "evaluations" / name), "group": id(group), "key": cond.key})
-    todo = [j for j in jobs if not Path(j["path"]).exists()]
-    (out / "evaluations").mkdir(parents=True, exist_ok=True)
+                             "path": str(out / "robustness" / name), "group": id(group), "key": cond.key})
+    todo = [j for j in jobs if not _done(j)]
+    (out / "robustness").mkdir(parents=True, exist_ok=True)
     print(f"robustness: {len(jobs)} evaluations ({len(jobs) - len(todo)} already done), {workers} worker(s)")
     if todo:
         ctx = multiprocessing.get_context("spawn")
         with ctx.Pool(workers) if workers > 1 else _Serial() as pool:
             for k, (job, result) in enumerate(zip(todo, pool.imap(evaluate_condition, todo, chunksize=1))):
-                write_json_atomic(job["path"], {"job": {x: job[x] for x in ("run", "seed", "key", "overrides")},
-                                                "metrics": result})
+                write_json_atomic(job["path"], {"job": _record(job), "metrics": result})
                 print(f"  [{k + 1}/{len(todo)}] {Path(job['path']).name}: {job['key']}: accuracy "
                       f"{np.nanmean(result['accuracy']):.3f}", flush=True)
     blocks = []
@@ -324,6 +324,20 @@ def robustness(runs: Sequence[str], out: str | os.PathLike, *, episodes: int = 2
     write_json_atomic(out / "robustness.json", result)
     write_text_atomic(out / "robustness.md", markdown(result))
     return result
+
+
+def _record(job: dict[str, Any]) -> dict[str, Any]:
+    """What identifies an evaluation in its file: the policy, the seed, the condition and its overrides."""
+    return {"run": job["run"], "seed": job["seed"], "key": job["key"], "overrides": job["overrides"],
+            "episodes": job["episodes"], "eval_seed": job["eval_seed"]}
+
+
+def _done(job: dict[str, Any]) -> bool:
+    """Whether the job's file holds this very evaluation (a file of other settings is redone)."""
+    from samarl.experiments.runs import read_json
+
+    path = Path(job["path"])
+    return path.exists() and read_json(path).get("job") == _record(job)
 
 
 class _Serial:

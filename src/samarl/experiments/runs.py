@@ -15,13 +15,10 @@ eval_final.json and trajectories.npz. docs/pipeline.md describes every field.
 
 from __future__ import annotations
 
-import json
-import math
 import os
 from pathlib import Path
-from typing import Any, Mapping
+from typing import Any
 
-import numpy as np
 import torch
 from torch import nn
 
@@ -29,68 +26,28 @@ from samarl import checkpoint
 from samarl.algos.core.algorithm import Algorithm
 from samarl.algos.core.trainer import CHECKPOINT_FORMAT
 from samarl.algos.registry import make_algorithm
-from samarl.env.config import ConfigError, ScenarioConfig, load_config
+from samarl.env.config import ScenarioConfig, load_config
 from samarl.env.spec import EnvSpec
 
-RUN_JSON = "run.json"
-SCENARIO_JSON = "scenario.json"
-CHECKPOINT = "checkpoint.pt"
-EVAL_FINAL = "eval_final.json"
-TRAJECTORIES = "trajectories.npz"
-
-
-class RunError(ConfigError):
-    """A run directory that lacks a file or whose files do not fit together."""
-
-
-def finite_or_none(value: float) -> float | None:
-    """Strict JSON has no NaN or infinity: a metric without a value (or an unbounded interval
-    from one sample) is written as null."""
-    value = float(value)
-    return value if math.isfinite(value) else None
-
-
-def write_text_atomic(path: str | os.PathLike, text: str) -> Path:
-    """Write `text`: a temporary file beside `path`, then `os.replace` (a reader never sees half a file)."""
-    path = Path(path)
-    tmp = path.with_name(path.name + ".tmp")
-    tmp.write_text(text)
-    os.replace(tmp, path)
-    return path
-
-
-def write_json_atomic(path: str | os.PathLike, data: Any) -> Path:
-    """Write `data` as strict JSON, atomically (`write_text_atomic`)."""
-    return write_text_atomic(path, json.dumps(data, indent=1, allow_nan=False) + "\n")
-
-
-def write_npz_atomic(path: str | os.PathLike, arrays: Mapping[str, np.ndarray]) -> Path:
-    """Write compressed arrays: a temporary file beside `path`, then `os.replace`."""
-    path = Path(path)
-    tmp = path.with_name(path.name + ".tmp")
-    with open(tmp, "wb") as fh:  # a file object: np.savez would append ".npz" to a name
-        np.savez_compressed(fh, **arrays)
-    os.replace(tmp, path)
-    return path
-
-
-def read_json(path: str | os.PathLike) -> dict[str, Any]:
-    path = Path(path)
-    try:
-        return json.loads(path.read_text())
-    except FileNotFoundError:
-        raise RunError(f"{path} does not exist; is {path.parent} a run directory?") from None
-    except json.JSONDecodeError as exc:
-        raise RunError(f"{path} is not valid JSON: {exc}") from None
+# The files' names and the readers and writers, re-exported: every command reaches them here.
+from samarl.experiments.files import (
+    CHECKPOINT, EVAL_FINAL, RUN_JSON, SCENARIO_JSON, TRAJECTORIES, RunError, damaged, finite_or_none, read_json, read_jsonl,
+    read_npz, read_run_json, write_json_atomic, write_npz_atomic, write_text_atomic,
+)
 
 
 def read_scenario(run_dir: str | os.PathLike) -> ScenarioConfig:
     """The resolved scenario the run trained (or the baseline was evaluated) on."""
-    return load_config(read_json(Path(run_dir) / SCENARIO_JSON))
+    path = Path(run_dir) / SCENARIO_JSON
+    data = read_json(path)
+    missing = [name for name in ScenarioConfig.model_fields if name not in data]
+    if missing:  # a resolved scenario names every section; defaults would stand in for the lost ones
+        raise damaged(path, f"it lacks {', '.join(missing)} of a resolved scenario")
+    return load_config(data)
 
 
 def training_seed(run_dir: str | os.PathLike) -> int:
-    return int(read_json(Path(run_dir) / RUN_JSON)["trainer"]["seed"])
+    return read_run_json(run_dir)["trainer"]["seed"]
 
 
 POLICY_FORMAT = "samarl-policy-1"
@@ -110,7 +67,7 @@ def export_policy(run_dir: str | os.PathLike, out_dir: str | os.PathLike) -> Pat
     modules = {attr: {k: v.detach().cpu().clone() for k, v in getattr(algo, attr).state_dict().items()}
                for attr in algo.checkpointed if isinstance(getattr(algo, attr), nn.Module)}
     out_dir.mkdir(parents=True, exist_ok=True)
-    meta = read_json(run_dir / RUN_JSON)
+    meta = read_run_json(run_dir)
     meta["policy_only"] = True
     meta["trainer"] = {**meta["trainer"], "run_dir": out_dir.name}  # where it now is, not where it trained
     meta["exported_from"] = {"env_steps": env_steps, "eval": _last_eval(run_dir)}
@@ -123,11 +80,8 @@ def export_policy(run_dir: str | os.PathLike, out_dir: str | os.PathLike) -> Pat
 
 
 def _last_eval(run_dir: Path) -> dict[str, Any] | None:
-    path = run_dir / "eval.jsonl"
-    if not path.exists():
-        return None
-    lines = [line for line in path.read_text().splitlines() if line.strip()]
-    return json.loads(lines[-1]) if lines else None
+    records = read_jsonl(run_dir / "eval.jsonl", required=("env_step",))
+    return records[-1] if records else None
 
 
 def load_policy(run_dir: str | os.PathLike, device: torch.device | str = "cpu") -> tuple[Algorithm, int]:
@@ -138,7 +92,7 @@ def load_policy(run_dir: str | os.PathLike, device: torch.device | str = "cpu") 
     nor the replay buffer. The checkpoint is memory-mapped, so the replay it holds is not read.
     """
     run_dir = Path(run_dir)
-    meta = read_json(run_dir / RUN_JSON)
+    meta = read_run_json(run_dir)
     path = run_dir / CHECKPOINT
     if not path.exists():
         raise RunError(f"{path} does not exist: the run has not saved a checkpoint yet (train it first)")
@@ -164,6 +118,7 @@ def load_policy(run_dir: str | os.PathLike, device: torch.device | str = "cpu") 
 
 __all__ = [
     "RUN_JSON", "SCENARIO_JSON", "CHECKPOINT", "EVAL_FINAL", "TRAJECTORIES", "RunError",
-    "finite_or_none", "write_json_atomic", "write_npz_atomic", "read_json", "read_scenario",
+    "finite_or_none", "write_json_atomic", "write_npz_atomic", "write_text_atomic", "read_json", "read_jsonl",
+    "read_npz", "read_run_json", "read_scenario",
     "training_seed", "load_policy", "export_policy", "POLICY_FORMAT",
 ]

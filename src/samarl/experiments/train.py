@@ -28,7 +28,7 @@ from samarl.env.config import ConfigError, dotted_to_nested, format_validation_e
 from samarl.env.factory import resolve_config
 from samarl.env.tracking_env import TrackingEnv
 from samarl.experiments.evaluate import run_episodes
-from samarl.experiments.runs import RUN_JSON, SCENARIO_JSON, read_json, read_scenario, write_json_atomic
+from samarl.experiments.runs import SCENARIO_JSON, read_json, read_run_json, read_scenario, write_json_atomic
 
 EVAL_SEED_OFFSET = 1_000_000
 """Evaluation worlds are drawn from seeds far from every training seed (disjoint by construction)."""
@@ -126,7 +126,7 @@ def train(
     run_dir = Path(run_dir)
     resuming = resume and (run_dir / "checkpoint.pt").exists()
     # A resumed run keeps its worlds and evaluation episodes; a new one takes the algorithm's worlds and 20.
-    meta = read_json(run_dir / RUN_JSON) if resuming else {}
+    meta = read_run_json(run_dir) if resuming else {}
     recorded = meta.get("trainer", {})
     if num_envs is None:
         num_envs = int(recorded.get("num_envs") or algorithm_class(algorithm).default_num_envs)
