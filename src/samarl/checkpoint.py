@@ -39,7 +39,12 @@ class CheckpointError(ConfigError):
 def to_plain(value: Any, where: str = "checkpoint") -> Any:
     """`value` with numpy arrays and scalars in plain form; anything else that is not data is refused
     (TypeError naming where it sits), so a checkpoint never depends on pickling an object."""
-    if value is None or isinstance(value, (bool, int, float, str, torch.Tensor)):
+    if isinstance(value, torch.Tensor):
+        # torch.save writes a view's whole storage (a slice of the filled rows of a buffer would
+        # carry every row of its capacity): a tensor smaller than its storage is written as a copy.
+        whole = value.numel() * value.element_size() >= value.untyped_storage().nbytes()
+        return value if whole else value.clone()
+    if value is None or isinstance(value, (bool, int, float, str)):
         return value
     if isinstance(value, np.ndarray):
         return {_NDARRAY: torch.from_numpy(np.ascontiguousarray(value).copy())}

@@ -108,3 +108,31 @@ def test_state_dict_round_trip_restores_rows_and_pointers():
 def test_sampling_an_empty_buffer_fails_clearly():
     with pytest.raises(RuntimeError, match="empty"):
         ReplayBuffer(SPEC, capacity=4).sample(2, torch.Generator())
+
+
+@pytest.mark.parametrize("n_step, capacity", [(1, 37), (3, 37), (1, 400)], ids=["1-step wrapped", "3-step wrapped", "1-step filling"])
+def test_a_checkpoint_rebuilds_next_fields_from_later_rows_exactly_and_is_smaller(n_step, capacity):
+    import samarl
+    from samarl.algos.registry import make_algorithm
+
+    env = samarl.make_env("4v2-calm", num_envs=4, seed=1, autoreset=True, episode={"max_steps": 9})
+    algo = make_algorithm("matd3", env.spec, {"n_step": n_step, "buffer_size": capacity, "batch_size": 4})
+    gen = torch.Generator().manual_seed(0)
+    before = env.reset()
+    for _ in range(30):
+        actions = torch.rand(4, env.n_agents, 3, generator=gen) * 2 - 1
+        after = env.step(actions)
+        algo.record(before, actions, after)
+        before = after
+    buf = algo.buffer
+    state = buf.state_dict()
+    shared = state["next_from_later_row"]
+    assert shared["stride"] == 4 * n_step
+    kept = state["storage"]["next_obs"].shape[0]
+    assert 0 < kept < 0.5 * len(buf)  # only episode ends and the newest rows keep their own next_obs
+    assert state["storage"]["scene"].dtype == torch.int8 and state["storage"]["steps"].dtype == torch.int8
+    copy = ReplayBuffer(env.spec, capacity=capacity)
+    copy.load_state_dict(state)
+    assert (copy.ptr, copy.size) == (buf.ptr, buf.size)
+    for name, t in buf.storage.items():
+        assert t.dtype == copy.storage[name].dtype and torch.equal(t[: buf.size], copy.storage[name][: buf.size]), name

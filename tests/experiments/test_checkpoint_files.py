@@ -91,3 +91,11 @@ def test_train_resume_from_the_command_line_needs_only_the_run_directory(tmp_pat
     assert "seed (--seed): the run has 3, given 4" in capsys.readouterr().err
     assert main(["train", "--steps", "64"]) == 2
     assert "--algo is required" in capsys.readouterr().err
+
+
+def test_a_slice_is_saved_as_its_rows_not_its_whole_storage(tmp_path):
+    big = torch.zeros(100_000, 8)  # 3.2 MB of storage
+    checkpoint.save({"rows": big[:10], "whole": torch.ones(3)}, tmp_path / "c.pt")
+    assert (tmp_path / "c.pt").stat().st_size < 20_000
+    back = checkpoint.load(tmp_path / "c.pt")
+    assert torch.equal(back["rows"], big[:10]) and torch.equal(back["whole"], torch.ones(3))

@@ -71,6 +71,24 @@ class TransitionBatch:
     index: torch.Tensor  # [b] long, the buffer rows drawn
 
 
+SHARED_NEXT = (("next_obs", "obs"), ("next_state", "state"), ("next_topology", "topology"),
+               ("next_reception", "reception"))
+"""The next_* fields a checkpoint may rebuild from the same field of a later row."""
+
+
+def _narrow(t: torch.Tensor) -> torch.Tensor:
+    """An integer tensor in the narrowest signed type that holds its values (a checkpoint's form;
+    loading casts it back); other tensors as they are."""
+    if t.dtype not in (torch.int64, torch.int32) or t.numel() == 0:
+        return t
+    lo, hi = int(t.min()), int(t.max())
+    for dtype in (torch.int8, torch.int16, torch.int32):
+        info = torch.iinfo(dtype)
+        if info.min <= lo and hi <= info.max:
+            return t.to(dtype)
+    return t
+
+
 def _layout(spec: EnvSpec) -> dict[str, tuple[tuple[int, ...], torch.dtype]]:
     n, o, s, a = spec.n_agents, spec.obs_dim, spec.state_dim, spec.act_dim
     f, b = torch.float32, torch.bool
@@ -201,6 +219,8 @@ class ReplayBuffer:
         }
         self.ptr = 0  # next row to write
         self.size = 0  # rows filled
+        self.rows_per_add: int | None = None  # B of every add so far (None: none yet, or they differed)
+        self._uniform_adds = True
 
     def __len__(self) -> int:
         return self.size
@@ -220,6 +240,10 @@ class ReplayBuffer:
             self.storage[name][rows] = value.to(self.device, dtype)
         self.ptr = (self.ptr + b) % self.capacity
         self.size = min(self.size + b, self.capacity)
+        if self._uniform_adds and self.rows_per_add in (None, b):
+            self.rows_per_add = b
+        else:  # adds of different sizes: no fixed stride between a row and its successor
+            self._uniform_adds, self.rows_per_add = False, None
 
     def sample_indices(
         self, batch_size: int, generator: torch.Generator, weights: torch.Tensor | None = None
@@ -242,26 +266,79 @@ class ReplayBuffer:
     ) -> TransitionBatch:
         return self.gather(self.sample_indices(batch_size, generator, weights))
 
+    # -------------------------------------------------------------- checkpoints
+    # A checkpoint holds the filled rows only (samarl.checkpoint writes a view as a copy), and stores each next_* field only where it differs
+    # from the same field of the row that follows in time: with B worlds added per batched step and
+    # n-step rows, the row written n * B rows later starts where this one ends, except where an
+    # episode ended (its next_* is the final state). That halves a checkpoint and is lossless: the
+    # rows are rebuilt exactly. Small integers are stored in the narrowest type that holds them.
+
+    def _successor(self, stride: int) -> tuple[torch.Tensor, torch.Tensor]:
+        """(rows, later): the filled rows that have a row `stride` writes later, and that row."""
+        order = (self.ptr - self.size + torch.arange(self.size, device=self.device)) % self.capacity  # oldest first
+        return order[: self.size - stride], order[stride:]
+
+    def _matching_stride(self) -> int | None:
+        """The stride (a multiple of the rows per add) at which most next_* rows equal a later row's
+        fields, or None where adds differed in size or fewer than half the rows match."""
+        b = self.rows_per_add
+        if b is None:
+            return None
+        best, best_share = None, 0.5
+        for k in range(1, 11):
+            if k * b >= self.size:
+                break
+            rows, later = self._successor(k * b)
+            same = self._same_rows(rows, later)
+            share = float(same.float().mean())
+            if share > best_share:
+                best, best_share = k * b, share
+            if share > 0.9:
+                break
+        return best
+
+    def _same_rows(self, rows: torch.Tensor, later: torch.Tensor) -> torch.Tensor:
+        same = torch.ones(len(rows), dtype=torch.bool, device=self.device)
+        for nxt, cur in SHARED_NEXT:
+            a, b = self.storage[nxt][rows], self.storage[cur][later]
+            same &= (a == b).reshape(len(rows), -1).all(1)
+        return same
+
     def state_dict(self) -> dict[str, Any]:
-        """The filled rows only (a checkpoint of a young buffer stays small), plus the pointers."""
-        return {
-            "capacity": self.capacity,
-            "ptr": self.ptr,
-            "size": self.size,
-            "storage": {name: t[: self.size].cpu() for name, t in self.storage.items()},
-        }
+        """The filled rows (next_* where they are not the next row's), plus the pointers."""
+        storage = {name: _narrow(t[: self.size]).cpu() for name, t in self.storage.items()}  # views: see checkpoint.save
+        out = {"capacity": self.capacity, "ptr": self.ptr, "size": self.size, "storage": storage}
+        stride = self._matching_stride()
+        if stride is not None:
+            rows, later = self._successor(stride)
+            derived = torch.zeros(self.size, dtype=torch.bool, device=self.device)
+            derived[rows[self._same_rows(rows, later)]] = True
+            for nxt, _ in SHARED_NEXT:
+                storage[nxt] = storage[nxt][~derived.cpu()]
+            out["next_from_later_row"] = {"stride": stride, "derived": derived.cpu()}
+        return out
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
         if state["capacity"] != self.capacity:
             raise ValueError(f"checkpoint buffer capacity {state['capacity']} != this buffer's {self.capacity}")
+        self.ptr, self.size = int(state["ptr"]), int(state["size"])
+        shared = state.get("next_from_later_row")
+        derived = shared["derived"].to(self.device) if shared is not None else None
         for name, t in self.storage.items():
             if name == "steps" and name not in state["storage"]:
                 # A checkpoint written before n-step returns existed: every row is one step.
                 t.fill_(1)
                 continue
-            saved = state["storage"][name]
+            saved = state["storage"][name].to(self.device, t.dtype)
             if tuple(saved.shape[1:]) != tuple(t.shape[1:]):
                 raise ValueError(f"replay field {name}: checkpoint rows {tuple(saved.shape[1:])}, buffer {tuple(t.shape[1:])}")
             t.zero_()
-            t[: saved.shape[0]] = saved.to(self.device)
-        self.ptr, self.size = int(state["ptr"]), int(state["size"])
+            if derived is not None and name in dict(SHARED_NEXT):
+                t[: self.size][~derived] = saved
+            else:
+                t[: saved.shape[0]] = saved
+        if derived is not None:
+            rows, later = self._successor(int(shared["stride"]))
+            keep = derived[rows]
+            for nxt, cur in SHARED_NEXT:
+                self.storage[nxt][rows[keep]] = self.storage[cur][later[keep]]
