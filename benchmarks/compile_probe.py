@@ -42,8 +42,10 @@ PIECES = {
     "observation": [(tracking_env.TrackingEnv, "_observation")],
     "reward": [(tracking_env, "compute_reward")],
     "global_state": [(tracking_env.TrackingEnv, "_global_state")],
-    "tracker": [(tracking_env, name) for name in
-                ("information_form", "from_information_form", "kf_update_position", "kf_update_bearing")],
+    "tracker": [
+        (tracking_env, name)
+        for name in ("information_form", "from_information_form", "kf_update_position", "kf_update_bearing")
+    ],
 }
 # The default: the pieces that made the step shorter compiled (docs/performance.md).
 DEFAULT_PIECES = ("substeps", "observation", "reward", "global_state")
@@ -98,8 +100,12 @@ def substep(num_envs: int, rounds: int) -> tuple[float, list[float]]:
     want = fused(captured["autopilot"], captured["vehicle"])
     diff = _largest_difference(got, want)
     print(f"largest difference compiled - eager over the substep's outputs: {diff:.3g}")
-    ratios = _alternate(lambda: fused(captured["autopilot"], captured["vehicle"]),
-                        lambda: compiled(captured["autopilot"], captured["vehicle"]), rounds, f"substep at B = {num_envs}")
+    ratios = _alternate(
+        lambda: fused(captured["autopilot"], captured["vehicle"]),
+        lambda: compiled(captured["autopilot"], captured["vehicle"]),
+        rounds,
+        f"substep at B = {num_envs}",
+    )
     return diff, ratios
 
 
@@ -117,8 +123,10 @@ def _alternate(eager, compiled, rounds: int, label: str, calls: int = 50) -> lis
             for _ in range(3):
                 call()
             times[name] = _ms_per_call(call, calls)
-        print(f"{label}: eager {times['eager']:.2f} ms, compiled {times['compiled']:.2f} ms, "
-              f"eager/compiled {times['eager'] / times['compiled']:.2f}x")
+        print(
+            f"{label}: eager {times['eager']:.2f} ms, compiled {times['compiled']:.2f} ms, "
+            f"eager/compiled {times['eager'] / times['compiled']:.2f}x"
+        )
         ratios.append(times["eager"] / times["compiled"])
     return ratios
 
@@ -165,8 +173,11 @@ def whole_step(num_envs: int, steps: int) -> None:
         t0 = time.perf_counter()
         compiled(actions[(i + 1) % len(actions)])
         times.append(time.perf_counter() - t0)
-    print(f"whole step at B = {num_envs}: eager {eager:.0f} ms; compiled "
-          + ", ".join(f"{1000 * t:.0f}" for t in times) + " ms")
+    print(
+        f"whole step at B = {num_envs}: eager {eager:.0f} ms; compiled "
+        + ", ".join(f"{1000 * t:.0f}" for t in times)
+        + " ms"
+    )
 
 
 @contextlib.contextmanager
@@ -191,8 +202,9 @@ def _switchable(pieces: list[str]):
             setattr(owner, name, eager)
 
 
-def pieces_in_step(num_envs: int, rounds: int, pieces: list[str], skip: int = 150,
-                   block: int = 10) -> tuple[float, list[float]]:
+def pieces_in_step(
+    num_envs: int, rounds: int, pieces: list[str], skip: int = 150, block: int = 10
+) -> tuple[float, list[float]]:
     """Compile time of the first compiled steps (s) and eager/compiled per round: the median step
     time of a block of `block` steps with the pieces eager over that of the next block with them
     compiled, after `skip` eager steps (ideal network, 12v4-calm)."""
@@ -222,8 +234,10 @@ def pieces_in_step(num_envs: int, rounds: int, pieces: list[str], skip: int = 15
                 switch["compiled"] = compiled
                 times[compiled] = statistics.median(step() for _ in range(block)) * 1000.0
             ratios.append(times[False] / times[True])
-            print(f"step at B = {num_envs}: pieces eager {times[False]:.1f} ms, compiled {times[True]:.1f} ms, "
-                  f"eager/compiled {ratios[-1]:.2f}x")
+            print(
+                f"step at B = {num_envs}: pieces eager {times[False]:.1f} ms, compiled {times[True]:.1f} ms, "
+                f"eager/compiled {ratios[-1]:.2f}x"
+            )
     ci = mean_ci(ratios)
     if ci.n > 1:
         print(f"eager/compiled over {ci.n} rounds: mean {ci.mean:.2f}x [95 %: {ci.low:.2f}, {ci.high:.2f}]")
@@ -233,14 +247,25 @@ def pieces_in_step(num_envs: int, rounds: int, pieces: list[str], skip: int = 15
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--whole-step", action="store_true", help="compile TrackingEnv.step (minutes)")
-    p.add_argument("--observation", action="store_true",
-                   help="compile TrackingEnv._observation whole and time it against the eager one")
-    p.add_argument("--pieces", action="store_true",
-                   help="compile pieces of the step in place and time whole steps, eager and compiled alternately")
-    p.add_argument("--compile", default=",".join(DEFAULT_PIECES),
-                   help=f"pieces mode: which pieces, comma-separated, of {', '.join(PIECES)}")
+    p.add_argument(
+        "--observation",
+        action="store_true",
+        help="compile TrackingEnv._observation whole and time it against the eager one",
+    )
+    p.add_argument(
+        "--pieces",
+        action="store_true",
+        help="compile pieces of the step in place and time whole steps, eager and compiled alternately",
+    )
+    p.add_argument(
+        "--compile",
+        default=",".join(DEFAULT_PIECES),
+        help=f"pieces mode: which pieces, comma-separated, of {', '.join(PIECES)}",
+    )
     p.add_argument("--num-envs", type=int, default=1024)
-    p.add_argument("--rounds", type=int, default=3, help="eager/compiled alternations (substep, observation and pieces modes)")
+    p.add_argument(
+        "--rounds", type=int, default=3, help="eager/compiled alternations (substep, observation and pieces modes)"
+    )
     p.add_argument("--steps", type=int, default=3, help="compiled steps timed (whole-step mode)")
     p.add_argument("--threads", type=int, default=1)
     args = p.parse_args(argv)

@@ -56,7 +56,9 @@ def main(argv: list[str] | None = None) -> int:
     print(f"{args.preset}, B = {n}: worlds with a contact of each kind, and vehicles in contact")
     print(f"{'step':>5} {'hull':>6} {'obstacle':>8} {'seafloor':>8} {'wall':>6} {'any':>6} {'vehicles':>9}")
     for r in rows:
-        print(f"{r['step']:>5} {r['auv']:>6} {r['obstacle']:>8} {r['seafloor']:>8} {r['wall']:>6} {r['any']:>6} {r['vehicles']:>9}")
+        print(
+            f"{r['step']:>5} {r['auv']:>6} {r['obstacle']:>8} {r['seafloor']:>8} {r['wall']:>6} {r['any']:>6} {r['vehicles']:>9}"
+        )
     return 0
 
 

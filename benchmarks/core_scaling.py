@@ -61,7 +61,9 @@ def run_together(count: int, preset: str, num_envs: int, network: str, seconds: 
     procs = [
         subprocess.Popen(
             [sys.executable, __file__, "--child", preset, str(num_envs), network, str(seconds), str(seed + k)],
-            stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True,
+            stdin=subprocess.PIPE,
+            stdout=subprocess.PIPE,
+            text=True,
         )
         for k in range(count)
     ]
@@ -97,11 +99,14 @@ def measure(preset: str, num_envs: int, network: str, seconds: float, rounds: in
 
 
 def table(rounds: list[dict], markdown: bool = False) -> str:
-    rows = [[str(i + 1), f"{r['alone_ms']:.1f}", " / ".join(f"{ms:.1f}" for ms in r["pair_ms"]), f"{r['speedup']:.2f}×"]
-            for i, r in enumerate(rounds)]
+    rows = [
+        [str(i + 1), f"{r['alone_ms']:.1f}", " / ".join(f"{ms:.1f}" for ms in r["pair_ms"]), f"{r['speedup']:.2f}×"]
+        for i, r in enumerate(rounds)
+    ]
     speedups = [r["speedup"] for r in rounds]
-    rows.append(["median", f"{statistics.median(r['alone_ms'] for r in rounds):.1f}", "",
-                 f"{statistics.median(speedups):.2f}×"])
+    rows.append(
+        ["median", f"{statistics.median(r['alone_ms'] for r in rounds):.1f}", "", f"{statistics.median(speedups):.2f}×"]
+    )
     return format_table(["round", "ms/step alone", "ms/step, two at once", "pair throughput / one"], rows, markdown)
 
 
@@ -116,23 +121,34 @@ def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
     p.add_argument("--json", type=Path, metavar="PATH", help="write the rounds, the command and the machine to PATH")
     args = p.parse_args(argv)
     if args.num_envs < 1 or args.seconds <= 0 or args.rounds < 1:
-        p.error(f"--num-envs {args.num_envs}, --seconds {args.seconds}, --rounds {args.rounds}: "
-                "need at least one world, a positive time and one round")
+        p.error(
+            f"--num-envs {args.num_envs}, --seconds {args.seconds}, --rounds {args.rounds}: "
+            "need at least one world, a positive time and one round"
+        )
     return args
 
 
 def main(argv: Sequence[str] | None = None) -> list[dict]:
     args = parse_args(argv)
     machine = machine_info(packages=("samarl",))
-    print(f"{machine['cpu']}, {machine['nproc']} cores, torch {machine['torch']}, load average {machine['load_average']}; "
-          f"{args.preset}, B = {args.num_envs} per process, {args.network} network", flush=True)
+    print(
+        f"{machine['cpu']}, {machine['nproc']} cores, torch {machine['torch']}, load average {machine['load_average']}; "
+        f"{args.preset}, B = {args.num_envs} per process, {args.network} network",
+        flush=True,
+    )
     rounds = measure(args.preset, args.num_envs, args.network, args.seconds, args.rounds)
     machine["load_average_after"] = load_average()
     print(table(rounds, markdown=args.markdown))
     if args.json:
-        write_json(args.json, {"command": command_line("core_scaling.py", argv), "machine": machine,
-                               "settings": {k: str(v) if isinstance(v, Path) else v for k, v in vars(args).items()},
-                               "rounds": rounds})
+        write_json(
+            args.json,
+            {
+                "command": command_line("core_scaling.py", argv),
+                "machine": machine,
+                "settings": {k: str(v) if isinstance(v, Path) else v for k, v in vars(args).items()},
+                "rounds": rounds,
+            },
+        )
     return rounds
 
 

@@ -69,7 +69,9 @@ def main(argv: Sequence[str] | None = None) -> list[dict[str, float]]:
     print("| round | factored | concatenated | concatenated / factored |")
     print("|---:|---:|---:|---:|")
     for k, row in enumerate(rows):
-        print(f"| {k} | {row['factored']:.2f} | {row['concatenated']:.2f} | {row['concatenated'] / row['factored']:.2f}x |")
+        print(
+            f"| {k} | {row['factored']:.2f} | {row['concatenated']:.2f} | {row['concatenated'] / row['factored']:.2f}x |"
+        )
     return rows
 
 

@@ -47,7 +47,16 @@ if __package__ in (None, ""):  # run as a script: make the `benchmarks` folder i
 
 import samarl
 from benchmarks.common import (
-    command_line, format_table, load_average, machine_info, median, set_threads, steps_for, time_steps, warm_up, write_json,
+    command_line,
+    format_table,
+    load_average,
+    machine_info,
+    median,
+    set_threads,
+    steps_for,
+    time_steps,
+    warm_up,
+    write_json,
 )
 
 ACTION_POOL = 16  # distinct pre-drawn action sets, cycled through during timing
@@ -138,16 +147,23 @@ def action_pool(num_envs: int, n_agents: int, seed: int = 0) -> torch.Tensor:
     return torch.rand(ACTION_POOL, num_envs, n_agents, 3, generator=gen) * 2 - 1
 
 
-def samarl_stepper(preset: str, num_envs: int, seed: int = 0, network: str | None = None,
-                   workers: int = 1, worker_spin_s: float | None = None) -> tuple[Stepper, int]:
+def samarl_stepper(
+    preset: str,
+    num_envs: int,
+    seed: int = 0,
+    network: str | None = None,
+    workers: int = 1,
+    worker_spin_s: float | None = None,
+) -> tuple[Stepper, int]:
     """samarl's batched environment over the preset's network (`network` None: the acoustic beacon
     network every preset defaults to) or over `network.kind = network`, named `samarl-{network}`;
     with `workers` > 1 split over that many processes (`samarl.env.sharded`), named `...-w{workers}`.
     Also returns its episode length for the peers."""
     overrides = {} if network is None else {"network.kind": network}
     sharding = {"workers": workers, "worker_spin_s": worker_spin_s} if workers > 1 else {}
-    env = samarl.make_env(preset, num_envs=num_envs, device="cpu", seed=seed, autoreset=True, overrides=overrides,
-                          **sharding)
+    env = samarl.make_env(
+        preset, num_envs=num_envs, device="cpu", seed=seed, autoreset=True, overrides=overrides, **sharding
+    )
     env.reset(seed=seed)
     pool = action_pool(num_envs, env.n_agents, seed)
     # Whole periods of the task allocation and of the beacon cycle (the packets of a cycle are
@@ -156,7 +172,9 @@ def samarl_stepper(preset: str, num_envs: int, seed: int = 0, network: str | Non
     cycle = max(1, round(env.cfg.network.schedule.cycle_s / env.dt))
     name = ("samarl" if network is None else f"samarl-{network}") + (f"-w{workers}" if workers > 1 else "")
     close = getattr(env, "close", lambda: None)
-    return Stepper(name, env.n_agents, num_envs, _cycle(pool, env.step), math.lcm(allocation, cycle), close), env.max_steps
+    return Stepper(
+        name, env.n_agents, num_envs, _cycle(pool, env.step), math.lcm(allocation, cycle), close
+    ), env.max_steps
 
 
 def vmas_stepper(n_agents: int, num_envs: int, episode_steps: int, seed: int = 0) -> Stepper:
@@ -164,8 +182,13 @@ def vmas_stepper(n_agents: int, num_envs: int, episode_steps: int, seed: int = 0
     import vmas
 
     env = vmas.make_env(
-        "simple_spread", num_envs=num_envs, device="cpu", continuous_actions=True,
-        n_agents=n_agents, seed=seed, max_steps=episode_steps,
+        "simple_spread",
+        num_envs=num_envs,
+        device="cpu",
+        continuous_actions=True,
+        n_agents=n_agents,
+        seed=seed,
+        max_steps=episode_steps,
     )
     env.reset()
     gen = torch.Generator().manual_seed(seed)
@@ -185,8 +208,10 @@ def mpe_stepper(n_agents: int, num_envs: int, episode_steps: int, seed: int = 0)
     (`simple_spread_v4` with mpe2 >= 1.2: the same task, see `samarl.env.mpe`)."""
     from samarl.env.mpe import simple_spread_module
 
-    envs = [simple_spread_module().parallel_env(N=n_agents, max_cycles=episode_steps, continuous_actions=True)
-            for _ in range(num_envs)]
+    envs = [
+        simple_spread_module().parallel_env(N=n_agents, max_cycles=episode_steps, continuous_actions=True)
+        for _ in range(num_envs)
+    ]
     for k, env in enumerate(envs):
         env.reset(seed=seed + k)
     names = list(envs[0].possible_agents)
@@ -213,8 +238,10 @@ def measure_case(preset: str, num_envs: int, settings: Settings) -> Case:
         steppers.append(mpe_stepper(ours.n_agents, num_envs, episode_steps, settings.seed))
     sharded = []
     if 1 < settings.workers <= num_envs:
-        sharded = [samarl_stepper(preset, num_envs, settings.seed, network, settings.workers, settings.worker_spin_s)[0]
-                   for network in (None, "ideal")]
+        sharded = [
+            samarl_stepper(preset, num_envs, settings.seed, network, settings.workers, settings.worker_spin_s)[0]
+            for network in (None, "ideal")
+        ]
         steppers += sharded
     try:
         return _time_case(preset, num_envs, settings, steppers, [ours, ideal] + sharded)
@@ -232,10 +259,12 @@ def _time_case(preset: str, num_envs: int, settings: Settings, steppers: list[St
     per_step.update({s.name: slowest for s in samarls})
     results = {}
     for s in steppers:
-        steps = settings.steps or steps_for(per_step[s.name], settings.target_s, settings.min_steps, settings.max_s, s.period)
+        steps = settings.steps or steps_for(
+            per_step[s.name], settings.target_s, settings.min_steps, settings.max_s, s.period
+        )
         results[s.name] = Measurement(s.name, s.n_agents, num_envs, steps)
     for r in range(settings.repeats):
-        for s in steppers[r % len(steppers):] + steppers[: r % len(steppers)]:  # rotate who goes first
+        for s in steppers[r % len(steppers) :] + steppers[: r % len(steppers)]:  # rotate who goes first
             results[s.name].seconds.append(time_steps(s.step, results[s.name].steps))
     return Case(preset, ours.n_agents, num_envs, results)
 
@@ -245,28 +274,63 @@ def run(presets: Sequence[str], batch_sizes: Sequence[int], settings: Settings, 
     for preset in presets:
         for num_envs in batch_sizes:
             case = measure_case(preset, num_envs, settings)
-            log(f"{preset:>12} B={num_envs:<5} " + "  ".join(
-                f"{m.simulator} {m.rate:,.0f}/s ({m.steps} steps, {median(m.seconds):.2f} s)"
-                for m in case.measurements.values()))
+            log(
+                f"{preset:>12} B={num_envs:<5} "
+                + "  ".join(
+                    f"{m.simulator} {m.rate:,.0f}/s ({m.steps} steps, {median(m.seconds):.2f} s)"
+                    for m in case.measurements.values()
+                )
+            )
             cases.append(case)
     return cases
 
 
 def table(cases: Sequence[Case], markdown: bool = False) -> str:
     headers = ["agents", "B", "samarl", "VMAS", "MPE2", "samarl/VMAS", "samarl/MPE2"]
-    rows = [[str(c.n_agents), str(c.num_envs), c.rate("samarl"), c.rate("vmas"), c.rate("mpe2"),
-             c.ratio("vmas"), c.ratio("mpe2")] for c in cases]
+    rows = [
+        [
+            str(c.n_agents),
+            str(c.num_envs),
+            c.rate("samarl"),
+            c.rate("vmas"),
+            c.rate("mpe2"),
+            c.ratio("vmas"),
+            c.ratio("mpe2"),
+        ]
+        for c in cases
+    ]
     return format_table(headers, rows, markdown)
 
 
 def workers_table(cases: Sequence[Case], workers: int, markdown: bool = False) -> str:
     """samarl in one process and in `workers` processes, over both networks, against VMAS."""
     w = f"-w{workers}"
-    headers = ["preset", "B", "samarl", f"samarl, {workers} processes", "ideal", f"ideal, {workers} processes", "VMAS",
-               f"{workers} processes/VMAS", f"ideal, {workers} processes/VMAS"]
-    rows = [[c.preset, str(c.num_envs), c.rate("samarl"), c.rate("samarl" + w), c.rate("samarl-ideal"),
-             c.rate("samarl-ideal" + w), c.rate("vmas"), c.ratio("vmas", of="samarl" + w),
-             c.ratio("vmas", of="samarl-ideal" + w)] for c in cases if "samarl" + w in c.measurements]
+    headers = [
+        "preset",
+        "B",
+        "samarl",
+        f"samarl, {workers} processes",
+        "ideal",
+        f"ideal, {workers} processes",
+        "VMAS",
+        f"{workers} processes/VMAS",
+        f"ideal, {workers} processes/VMAS",
+    ]
+    rows = [
+        [
+            c.preset,
+            str(c.num_envs),
+            c.rate("samarl"),
+            c.rate("samarl" + w),
+            c.rate("samarl-ideal"),
+            c.rate("samarl-ideal" + w),
+            c.rate("vmas"),
+            c.ratio("vmas", of="samarl" + w),
+            c.ratio("vmas", of="samarl-ideal" + w),
+        ]
+        for c in cases
+        if "samarl" + w in c.measurements
+    ]
     return format_table(headers, rows, markdown)
 
 
@@ -274,8 +338,10 @@ def round_ratios(case: Case, simulator: str, of: str) -> list[float]:
     """`of`'s rate over `simulator`'s in each round of the case (the runs of one round take turns
     back to back, so a slow spell of the machine that lasts a few seconds hits both)."""
     a, b = case.measurements[of], case.measurements[simulator]
-    return [(a.num_envs * a.n_agents * a.steps / sa) / (b.num_envs * b.n_agents * b.steps / sb)
-            for sa, sb in zip(a.seconds, b.seconds)]
+    return [
+        (a.num_envs * a.n_agents * a.steps / sa) / (b.num_envs * b.n_agents * b.steps / sb)
+        for sa, sb in zip(a.seconds, b.seconds)
+    ]
 
 
 def paired_table(cases: Sequence[Case], markdown: bool = False) -> str:
@@ -294,16 +360,25 @@ def paired_table(cases: Sequence[Case], markdown: bool = False) -> str:
             ratios = round_ratios(c, "vmas", of=name)
             ci = mean_ci(ratios)
             interval = f"{ci.mean:.2f}× [{ci.low:.2f}, {ci.high:.2f}]" if ci.n > 1 else f"{ci.mean:.2f}×"
-            rows.append([c.preset, str(c.num_envs), name, str(len(ratios)), interval,
-                         f"{sum(r > 1.0 for r in ratios)} of {len(ratios)}"])
+            rows.append(
+                [
+                    c.preset,
+                    str(c.num_envs),
+                    name,
+                    str(len(ratios)),
+                    interval,
+                    f"{sum(r > 1.0 for r in ratios)} of {len(ratios)}",
+                ]
+            )
     return format_table(headers, rows, markdown)
 
 
 def network_table(cases: Sequence[Case], markdown: bool = False) -> str:
     """What the acoustic beacon network costs: samarl's rate over it against the ideal network's."""
     headers = ["preset", "B", "samarl (acoustic)", "samarl (ideal)", "acoustic/ideal"]
-    rows = [[c.preset, str(c.num_envs), c.rate("samarl"), c.rate("samarl-ideal"), c.ratio("samarl-ideal")]
-            for c in cases]
+    rows = [
+        [c.preset, str(c.num_envs), c.rate("samarl"), c.rate("samarl-ideal"), c.ratio("samarl-ideal")] for c in cases
+    ]
     return format_table(headers, rows, markdown)
 
 
@@ -314,18 +389,32 @@ def as_json(cases: Sequence[Case], settings: Settings, command: str, machine: di
         "settings": {**settings.__dict__, "mpe_batch_sizes": list(settings.mpe_batch_sizes)},
         "unit": "agent-steps per second: B * N * steps / seconds, median of the repeats",
         "cases": [
-            {"preset": c.preset, "n_agents": c.n_agents, "num_envs": c.num_envs, **{
-                name: {"steps": m.steps, "seconds": m.seconds, "agent_steps_per_s": m.rate,
-                       **({"ratio_to_vmas_by_round": round_ratios(c, "vmas", of=name)}
-                          if name.startswith("samarl") and "vmas" in c.measurements else {})}
-                for name, m in c.measurements.items()}}
+            {
+                "preset": c.preset,
+                "n_agents": c.n_agents,
+                "num_envs": c.num_envs,
+                **{
+                    name: {
+                        "steps": m.steps,
+                        "seconds": m.seconds,
+                        "agent_steps_per_s": m.rate,
+                        **(
+                            {"ratio_to_vmas_by_round": round_ratios(c, "vmas", of=name)}
+                            if name.startswith("samarl") and "vmas" in c.measurements
+                            else {}
+                        ),
+                    }
+                    for name, m in c.measurements.items()
+                },
+            }
             for c in cases
         ],
     }
 
 
-def profile(preset: str, num_envs: int, steps: int, top: int = 15, seed: int = 0, network: str | None = None,
-            start: int = 3) -> str:
+def profile(
+    preset: str, num_envs: int, steps: int, top: int = 15, seed: int = 0, network: str | None = None, start: int = 3
+) -> str:
     """Where samarl's step spends its time, `top` rows of each, as markdown: samarl's own
     functions by cumulative time (the stages of a step), every function by own time (cProfile),
     and the torch operators by self CPU time (torch.profiler). `network`: as in `samarl_stepper`;
@@ -340,8 +429,17 @@ def profile(preset: str, num_envs: int, steps: int, top: int = 15, seed: int = 0
     total = sum(own for _, _, own, _, _ in stats.values())
 
     def rows(items):
-        return [[_where(key), _per_step(ncalls, steps), f"{1000 * own / steps:.1f}", f"{100 * own / total:.1f}",
-                 f"{1000 * cum / steps:.1f}", f"{100 * cum / total:.1f}"] for key, (_, ncalls, own, cum, _) in items]
+        return [
+            [
+                _where(key),
+                _per_step(ncalls, steps),
+                f"{1000 * own / steps:.1f}",
+                f"{100 * own / total:.1f}",
+                f"{1000 * cum / steps:.1f}",
+                f"{100 * cum / total:.1f}",
+            ]
+            for key, (_, ncalls, own, cum, _) in items
+        ]
 
     headers = ["calls/step", "own ms/step", "own %", "cum ms/step", "cum %"]
     ours = [kv for kv in stats.items() if "samarl" in Path(kv[0][0]).parts]
@@ -352,15 +450,24 @@ def profile(preset: str, num_envs: int, steps: int, top: int = 15, seed: int = 0
         time_steps(stepper.step, steps)
     events = sorted(tprof.key_averages(), key=lambda e: e.self_cpu_time_total, reverse=True)
     total_us = sum(e.self_cpu_time_total for e in events)
-    op_rows = [[e.key, _per_step(e.count, steps), f"{e.self_cpu_time_total / 1000 / steps:.1f}",
-                f"{100 * e.self_cpu_time_total / total_us:.1f}"] for e in events[:top]]
-    return "\n\n".join([
-        f"samarl `{preset}` over the {network or 'acoustic'} network, B = {num_envs}, {torch.get_num_threads()} threads: "
-        f"{1000 * seconds / steps:.0f} ms per step under cProfile ({steps} steps from step {start})",
-        format_table(["samarl function (by cumulative time)"] + headers, rows(stages), True),
-        format_table(["function (by own time)"] + headers, rows(by_own), True),
-        format_table(["torch operator (by self CPU time)", "calls/step", "ms/step", "%"], op_rows, True),
-    ])
+    op_rows = [
+        [
+            e.key,
+            _per_step(e.count, steps),
+            f"{e.self_cpu_time_total / 1000 / steps:.1f}",
+            f"{100 * e.self_cpu_time_total / total_us:.1f}",
+        ]
+        for e in events[:top]
+    ]
+    return "\n\n".join(
+        [
+            f"samarl `{preset}` over the {network or 'acoustic'} network, B = {num_envs}, {torch.get_num_threads()} threads: "
+            f"{1000 * seconds / steps:.0f} ms per step under cProfile ({steps} steps from step {start})",
+            format_table(["samarl function (by cumulative time)"] + headers, rows(stages), True),
+            format_table(["function (by own time)"] + headers, rows(by_own), True),
+            format_table(["torch operator (by self CPU time)", "calls/step", "ms/step", "%"], op_rows, True),
+        ]
+    )
 
 
 def _per_step(count: int, steps: int) -> str:
@@ -377,7 +484,7 @@ def _short(path: str) -> str:
     parts = Path(path).parts
     for anchor in ("samarl", "torch", "numpy", "scipy"):
         if anchor in parts:
-            return "/".join(parts[len(parts) - 1 - parts[::-1].index(anchor):])
+            return "/".join(parts[len(parts) - 1 - parts[::-1].index(anchor) :])
     return Path(path).name
 
 
@@ -385,8 +492,12 @@ def _ints(text: str) -> tuple[int, ...]:
     return tuple(int(x) for x in text.split(",") if x)
 
 
-FULL = {"presets": "4v2-calm,12v4-calm,48v16-calm", "batch_sizes": (1, 16, 256, 1024), "steps": None,
-        "repeats": Settings.repeats}
+FULL = {
+    "presets": "4v2-calm,12v4-calm,48v16-calm",
+    "batch_sizes": (1, 16, 256, 1024),
+    "steps": None,
+    "repeats": Settings.repeats,
+}
 QUICK = {"presets": "4v2-calm", "batch_sizes": (1, 16), "steps": 5, "repeats": 1}
 
 
@@ -394,29 +505,58 @@ def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--presets", help=f"comma-separated samarl presets (default {FULL['presets']})")
     p.add_argument("--batch-sizes", type=_ints, help="comma-separated B (default 1,16,256,1024)")
-    p.add_argument("--mpe-batch-sizes", type=_ints, default=Settings.mpe_batch_sizes,
-                   help="the B at which MPE2 is looped over B environments (default 1,16; its cost is linear in B)")
+    p.add_argument(
+        "--mpe-batch-sizes",
+        type=_ints,
+        default=Settings.mpe_batch_sizes,
+        help="the B at which MPE2 is looped over B environments (default 1,16; its cost is linear in B)",
+    )
     p.add_argument("--steps", type=int, help="timed steps per measurement (default: about 1 s each, at most 6 s)")
-    p.add_argument("--repeats", type=int,
-                   help=f"timed runs per measurement, the median counts (default {Settings.repeats})")
-    p.add_argument("--threads", type=int, default=os.cpu_count(),
-                   help="torch intra-op threads (default: the machine's cores; 1 on a machine shared with other jobs)")
+    p.add_argument(
+        "--repeats", type=int, help=f"timed runs per measurement, the median counts (default {Settings.repeats})"
+    )
+    p.add_argument(
+        "--threads",
+        type=int,
+        default=os.cpu_count(),
+        help="torch intra-op threads (default: the machine's cores; 1 on a machine shared with other jobs)",
+    )
     p.add_argument("--quick", action="store_true", help="a tiny run: 4v2-calm, B in {1, 16}, 5 steps, one repeat")
     p.add_argument("--json", metavar="PATH", help="write the measurements, the command and the machine to PATH")
     p.add_argument("--markdown", action="store_true", help="print the table as markdown")
-    p.add_argument("--workers", type=int, default=1,
-                   help="> 1: also time samarl as one batch in this many processes (make_env(workers=W): the "
-                        "caller and W - 1 workers), over both networks, at every B >= W")
-    p.add_argument("--worker-spin", type=float, metavar="S",
-                   help="with --workers: seconds a process polls its pipe before it blocks (default 0.02; 0 blocks at once)")
-    p.add_argument("--profile", action="store_true",
-                   help="instead, profile samarl's step at the first preset and the largest batch size "
-                        "(--steps steps, default 20: one task-allocation period)")
-    p.add_argument("--network", choices=("acoustic", "ideal"), default="acoustic",
-                   help="with --profile: the network the profiled step runs over (default acoustic, the presets' own)")
-    p.add_argument("--profile-from", type=int, default=3, metavar="STEP",
-                   help="with --profile: the steps taken before profiling (default 3, a warm-up; later steps of "
-                        "an episode have more collisions under the random actions, see benchmarks/contact_load.py)")
+    p.add_argument(
+        "--workers",
+        type=int,
+        default=1,
+        help="> 1: also time samarl as one batch in this many processes (make_env(workers=W): the "
+        "caller and W - 1 workers), over both networks, at every B >= W",
+    )
+    p.add_argument(
+        "--worker-spin",
+        type=float,
+        metavar="S",
+        help="with --workers: seconds a process polls its pipe before it blocks (default 0.02; 0 blocks at once)",
+    )
+    p.add_argument(
+        "--profile",
+        action="store_true",
+        help="instead, profile samarl's step at the first preset and the largest batch size "
+        "(--steps steps, default 20: one task-allocation period)",
+    )
+    p.add_argument(
+        "--network",
+        choices=("acoustic", "ideal"),
+        default="acoustic",
+        help="with --profile: the network the profiled step runs over (default acoustic, the presets' own)",
+    )
+    p.add_argument(
+        "--profile-from",
+        type=int,
+        default=3,
+        metavar="STEP",
+        help="with --profile: the steps taken before profiling (default 3, a warm-up; later steps of "
+        "an episode have more collisions under the random actions, see benchmarks/contact_load.py)",
+    )
     args = p.parse_args(argv)
     if args.workers < 1:
         p.error(f"--workers must be at least 1, got {args.workers}")
@@ -434,17 +574,29 @@ def main(argv: Sequence[str] | None = None) -> list[Case]:
     set_threads(args.threads)
     if args.profile:
         network = None if args.network == "acoustic" else args.network
-        print(profile(args.presets[0], max(args.batch_sizes), args.steps or 20, network=network, start=args.profile_from))
+        print(
+            profile(args.presets[0], max(args.batch_sizes), args.steps or 20, network=network, start=args.profile_from)
+        )
         return []
     machine = machine_info(packages=("samarl", "vmas", "mpe2", "pettingzoo"))
-    settings = Settings(steps=args.steps, repeats=args.repeats, mpe_batch_sizes=args.mpe_batch_sizes,
-                        workers=args.workers, worker_spin_s=args.worker_spin)
-    print(f"{machine['cpu']}, {machine['nproc']} cores, torch {machine['torch']}, {machine['threads']} threads, "
-          f"load average {machine['load_average']}", flush=True)
+    settings = Settings(
+        steps=args.steps,
+        repeats=args.repeats,
+        mpe_batch_sizes=args.mpe_batch_sizes,
+        workers=args.workers,
+        worker_spin_s=args.worker_spin,
+    )
+    print(
+        f"{machine['cpu']}, {machine['nproc']} cores, torch {machine['torch']}, {machine['threads']} threads, "
+        f"load average {machine['load_average']}",
+        flush=True,
+    )
     cases = run(args.presets, args.batch_sizes, settings, log=lambda line: print(line, flush=True))
     machine["load_average_after"] = load_average()
-    print(f"\nagent-steps per second, median of {settings.repeats} "
-          f"(load average after: {machine['load_average_after']})\n")
+    print(
+        f"\nagent-steps per second, median of {settings.repeats} "
+        f"(load average after: {machine['load_average_after']})\n"
+    )
     print(table(cases, markdown=args.markdown))
     print("\nThe acoustic beacon network's cost: samarl over it (the presets' default) against the ideal network\n")
     print(network_table(cases, markdown=args.markdown))

@@ -69,11 +69,23 @@ def run_one(job: dict[str, Any]) -> dict[str, Any]:
     if run_dir.exists() and not (run_dir / "checkpoint.pt").exists():
         shutil.rmtree(run_dir)  # the logs of a run killed before its first checkpoint: it starts afresh
     summary = train(
-        job["algo"], job["preset"], seed=job["seed"], run_dir=run_dir, total_env_steps=job["steps"],
-        num_envs=job["num_envs"], eval_episodes=job["eval_episodes"], scenario_overrides=job["set"],
-        algo_overrides=job["algo_set"], resume=(run_dir / "checkpoint.pt").exists(), progress=False,
-        trainer_overrides={**job["trainer_set"], "eval_interval": job["eval_every"],
-                           "checkpoint_interval": job["checkpoint_every"], "torch_threads": job["threads"]},
+        job["algo"],
+        job["preset"],
+        seed=job["seed"],
+        run_dir=run_dir,
+        total_env_steps=job["steps"],
+        num_envs=job["num_envs"],
+        eval_episodes=job["eval_episodes"],
+        scenario_overrides=job["set"],
+        algo_overrides=job["algo_set"],
+        resume=(run_dir / "checkpoint.pt").exists(),
+        progress=False,
+        trainer_overrides={
+            **job["trainer_set"],
+            "eval_interval": job["eval_every"],
+            "checkpoint_interval": job["checkpoint_every"],
+            "torch_threads": job["threads"],
+        },
     )
     write_json_atomic(done, {k: v for k, v in summary.items() if k != "last_eval"})
     return summary
@@ -96,13 +108,19 @@ def read_curve(run_dir: Path) -> list[dict[str, float]]:
     if not path.exists():
         return []
     rows = [json.loads(line) for line in path.read_text().splitlines() if line.strip()]
-    return [{"env_step": r["env_step"], "wall_s": r.get("wall_s", math.nan), "accuracy": r["accuracy_mean"]} for r in rows]
+    return [
+        {"env_step": r["env_step"], "wall_s": r.get("wall_s", math.nan), "accuracy": r["accuracy_mean"]} for r in rows
+    ]
 
 
 def first_reach(curve: list[dict[str, float]], threshold: float, episode_steps: int) -> dict[str, float] | None:
     for row in curve:
         if row["accuracy"] >= threshold:
-            return {"env_steps": row["env_step"], "episodes": row["env_step"] / episode_steps, "minutes": row["wall_s"] / 60}
+            return {
+                "env_steps": row["env_step"],
+                "episodes": row["env_step"] / episode_steps,
+                "minutes": row["wall_s"] / 60,
+            }
     return None
 
 
@@ -115,8 +133,9 @@ def _interval(low: float | None, high: float | None) -> str:
     return "(one seed)" if low is None else f"[{low:.3f}, {high:.3f}]"
 
 
-def summarise(curves: dict[str, dict[int, list[dict[str, float]]]], threshold: float, episode_steps: int
-              ) -> dict[str, Any]:
+def summarise(
+    curves: dict[str, dict[int, list[dict[str, float]]]], threshold: float, episode_steps: int
+) -> dict[str, Any]:
     out: dict[str, Any] = {}
     for algo, by_seed in curves.items():
         steps = sorted({row["env_step"] for curve in by_seed.values() for row in curve})
@@ -124,31 +143,51 @@ def summarise(curves: dict[str, dict[int, list[dict[str, float]]]], threshold: f
         for step in steps:
             rows = [row for curve in by_seed.values() for row in curve if row["env_step"] == step]
             s = bootstrap_ci([r["accuracy"] for r in rows], 0.0, 1.0)
-            points.append({"env_step": step, "seeds": s.n, "accuracy": s.mean, "low": _finite(s.low), "high": _finite(s.high),
-                           "wall_s": float(np.mean([r["wall_s"] for r in rows]))})
+            points.append(
+                {
+                    "env_step": step,
+                    "seeds": s.n,
+                    "accuracy": s.mean,
+                    "low": _finite(s.low),
+                    "high": _finite(s.high),
+                    "wall_s": float(np.mean([r["wall_s"] for r in rows])),
+                }
+            )
         reach = {seed: first_reach(curve, threshold, episode_steps) for seed, curve in by_seed.items()}
         final = [curve[-1]["accuracy"] for curve in by_seed.values() if curve]
         f = bootstrap_ci(final, 0.0, 1.0)
-        out[algo] = {"curve": points, "reach": reach,
-                     "final": {"accuracy": f.mean, "low": _finite(f.low), "high": _finite(f.high), "seeds": f.n}}
+        out[algo] = {
+            "curve": points,
+            "reach": reach,
+            "final": {"accuracy": f.mean, "low": _finite(f.low), "high": _finite(f.high), "seeds": f.n},
+        }
     return out
 
 
 def print_table(result: dict[str, Any], scripted: dict[int, float], threshold: float) -> None:
     for algo, res in result["algorithms"].items():
-        print(f"\n{algo} on {result['preset']} ({result['num_envs']} worlds); accuracy, mean [95 % bootstrap] over seeds")
+        print(
+            f"\n{algo} on {result['preset']} ({result['num_envs']} worlds); accuracy, mean [95 % bootstrap] over seeds"
+        )
         print("| env steps | episodes | wall min | seeds | accuracy |")
         print("|---:|---:|---:|---:|---|")
         for p in res["curve"]:
-            print(f"| {p['env_step']:,} | {p['env_step'] / result['episode_steps']:,.0f} | {p['wall_s'] / 60:.1f} | "
-                  f"{p['seeds']} | {p['accuracy']:.3f} {_interval(p['low'], p['high'])} |")
+            print(
+                f"| {p['env_step']:,} | {p['env_step'] / result['episode_steps']:,.0f} | {p['wall_s'] / 60:.1f} | "
+                f"{p['seeds']} | {p['accuracy']:.3f} {_interval(p['low'], p['high'])} |"
+            )
         for seed, r in res["reach"].items():
-            text = "not reached" if r is None else (
-                f"{r['env_steps']:,} env steps, {r['episodes']:,.0f} episodes, {r['minutes']:.1f} min")
+            text = (
+                "not reached"
+                if r is None
+                else (f"{r['env_steps']:,} env steps, {r['episodes']:,.0f} episodes, {r['minutes']:.1f} min")
+            )
             print(f"seed {seed}: first evaluation at >= {threshold}: {text}")
     s = bootstrap_ci(list(scripted.values()), 0.0, 1.0)
-    print(f"\nscripted controller on the same worlds: {s.mean:.3f} {_interval(_finite(s.low), _finite(s.high))} "
-          f"(seeds {', '.join(map(str, scripted))})")
+    print(
+        f"\nscripted controller on the same worlds: {s.mean:.3f} {_interval(_finite(s.low), _finite(s.high))} "
+        f"(seeds {', '.join(map(str, scripted))})"
+    )
 
 
 def plot(results: Sequence[dict[str, Any]], path: Path, labels: Sequence[str] | None = None) -> Path:
@@ -183,8 +222,9 @@ def plot(results: Sequence[dict[str, Any]], path: Path, labels: Sequence[str] | 
     axes[0].set_ylabel("tracking accuracy, unseen worlds")
     axes[0].legend(loc="lower right", fontsize=8)
     worlds = sorted({r["num_envs"] for r in results})
-    fig.suptitle(f"{results[0]['preset']}, {' / '.join(map(str, worlds))} worlds: mean and 95 % bootstrap interval "
-                 "over seeds")
+    fig.suptitle(
+        f"{results[0]['preset']}, {' / '.join(map(str, worlds))} worlds: mean and 95 % bootstrap interval over seeds"
+    )
     fig.tight_layout()
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=120)
@@ -193,7 +233,9 @@ def plot(results: Sequence[dict[str, Any]], path: Path, labels: Sequence[str] | 
 
 
 def main(argv: Sequence[str] | None = None) -> dict[str, Any]:
-    p = argparse.ArgumentParser(description=__doc__.splitlines()[0], formatter_class=argparse.RawDescriptionHelpFormatter)
+    p = argparse.ArgumentParser(
+        description=__doc__.splitlines()[0], formatter_class=argparse.RawDescriptionHelpFormatter
+    )
     p.add_argument("--algos", nargs="+", default=["samarl"])
     p.add_argument("--preset", default="4v2-calm")
     p.add_argument("--seeds", nargs="+", type=int, default=[0, 1, 2])
@@ -207,13 +249,22 @@ def main(argv: Sequence[str] | None = None) -> dict[str, Any]:
     p.add_argument("--threads", type=int, default=1, help="torch threads per run")
     p.add_argument("--algo-set", action="append", default=[], metavar="KEY=VALUE")
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
-    p.add_argument("--trainer-set", action="append", default=[], metavar="KEY=VALUE",
-                   help="trainer settings other than the evaluation and checkpoint intervals and threads "
-                        "(warmup_steps, updates_per_step: the off-policy algorithms' collection)")
+    p.add_argument(
+        "--trainer-set",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="trainer settings other than the evaluation and checkpoint intervals and threads "
+        "(warmup_steps, updates_per_step: the off-policy algorithms' collection)",
+    )
     p.add_argument("--out", default="out/learning_curve")
     p.add_argument("--plot", metavar="PNG", help="also draw the curves to this file")
-    p.add_argument("--combine", nargs="+", metavar="JSON", help="draw these learning_curve.json files on one "
-                   "figure (--plot) and stop; no training")
+    p.add_argument(
+        "--combine",
+        nargs="+",
+        metavar="JSON",
+        help="draw these learning_curve.json files on one figure (--plot) and stop; no training",
+    )
     p.add_argument("--labels", nargs="+", help="one label per --combine file")
     args = p.parse_args(argv)
     if args.combine:
@@ -230,10 +281,25 @@ def main(argv: Sequence[str] | None = None) -> dict[str, Any]:
     if fixed:
         raise SystemExit(f"--trainer-set {', '.join(sorted(fixed))}: use --eval-every, --checkpoint-every, --threads")
     cfg = resolve_config(args.preset, scenario)  # a bad preset or --set fails here, before any training
-    jobs = [{"algo": a, "seed": s, "preset": args.preset, "steps": args.steps, "num_envs": args.num_envs,
-             "eval_every": args.eval_every, "eval_episodes": args.eval_episodes, "checkpoint_every": args.checkpoint_every,
-             "threads": args.threads, "set": scenario, "algo_set": algo_set, "trainer_set": trainer_set, "run_dir": str(out / a / f"seed{s}")}
-            for a in args.algos for s in args.seeds]
+    jobs = [
+        {
+            "algo": a,
+            "seed": s,
+            "preset": args.preset,
+            "steps": args.steps,
+            "num_envs": args.num_envs,
+            "eval_every": args.eval_every,
+            "eval_episodes": args.eval_episodes,
+            "checkpoint_every": args.checkpoint_every,
+            "threads": args.threads,
+            "set": scenario,
+            "algo_set": algo_set,
+            "trainer_set": trainer_set,
+            "run_dir": str(out / a / f"seed{s}"),
+        }
+        for a in args.algos
+        for s in args.seeds
+    ]
     if args.workers > 1:
         with multiprocessing.get_context("spawn").Pool(args.workers) as pool:
             pool.map(run_one, jobs, chunksize=1)
@@ -244,10 +310,20 @@ def main(argv: Sequence[str] | None = None) -> dict[str, Any]:
     episode_steps = cfg.episode.max_steps
     scripted = {s: scripted_accuracy(args.preset, scenario, s, args.eval_episodes) for s in args.seeds}
     result = {
-        "preset": args.preset, "num_envs": args.num_envs, "steps": args.steps, "seeds": args.seeds,
-        "episode_steps": episode_steps, "threshold": args.threshold, "workers": args.workers, "threads": args.threads,
-        "set": scenario, "algo_set": algo_set, "trainer_set": trainer_set, "machine": machine_info(("torch",)),
-        "algorithms": summarise(curves, args.threshold, episode_steps), "scripted": scripted,
+        "preset": args.preset,
+        "num_envs": args.num_envs,
+        "steps": args.steps,
+        "seeds": args.seeds,
+        "episode_steps": episode_steps,
+        "threshold": args.threshold,
+        "workers": args.workers,
+        "threads": args.threads,
+        "set": scenario,
+        "algo_set": algo_set,
+        "trainer_set": trainer_set,
+        "machine": machine_info(("torch",)),
+        "algorithms": summarise(curves, args.threshold, episode_steps),
+        "scripted": scripted,
     }
     write_json_atomic(out / "learning_curve.json", result)
     print_table(result, scripted, args.threshold)

@@ -23,7 +23,16 @@ if __package__ in (None, ""):  # run as a script: make the `benchmarks` folder i
     sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 import samarl
-from benchmarks.common import format_table, machine_info, median, set_threads, steps_for, time_steps, warm_up, write_json
+from benchmarks.common import (
+    format_table,
+    machine_info,
+    median,
+    set_threads,
+    steps_for,
+    time_steps,
+    warm_up,
+    write_json,
+)
 
 KINDS = ("ideal", "acoustic")
 
@@ -54,8 +63,13 @@ def measure(preset: str, num_envs: int, args) -> dict[str, float]:
         for kind, (_, step) in steppers.items():
             seconds[kind].append(time_steps(step, steps))
     rate = {kind: steps / median(s) for kind, s in seconds.items()}
-    return {"preset": preset, "num_envs": num_envs, "steps": steps, **{f"{k}_steps_per_s": v for k, v in rate.items()},
-            "ratio": rate["acoustic"] / rate["ideal"]}
+    return {
+        "preset": preset,
+        "num_envs": num_envs,
+        "steps": steps,
+        **{f"{k}_steps_per_s": v for k, v in rate.items()},
+        "ratio": rate["acoustic"] / rate["ideal"],
+    }
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -78,17 +92,29 @@ def main(argv: list[str] | None = None) -> int:
         for num_envs in args.batch_sizes:
             r = measure(preset, num_envs, args)
             results.append(r)
-            rows.append([
-                preset, str(num_envs), str(r["steps"]), f"{r['ideal_steps_per_s']:.2f}", f"{r['acoustic_steps_per_s']:.2f}",
-                f"{r['ratio']:.2f}",
-            ])
-            print(f"{preset} B={num_envs}: ideal {r['ideal_steps_per_s']:.2f}, acoustic {r['acoustic_steps_per_s']:.2f} "
-                  f"steps/s, ratio {r['ratio']:.2f}", file=sys.stderr, flush=True)
+            rows.append(
+                [
+                    preset,
+                    str(num_envs),
+                    str(r["steps"]),
+                    f"{r['ideal_steps_per_s']:.2f}",
+                    f"{r['acoustic_steps_per_s']:.2f}",
+                    f"{r['ratio']:.2f}",
+                ]
+            )
+            print(
+                f"{preset} B={num_envs}: ideal {r['ideal_steps_per_s']:.2f}, acoustic {r['acoustic_steps_per_s']:.2f} "
+                f"steps/s, ratio {r['ratio']:.2f}",
+                file=sys.stderr,
+                flush=True,
+            )
     headers = ["preset", "B", "timed steps", "ideal steps/s", "acoustic steps/s", "acoustic / ideal"]
     print(format_table(headers, rows, markdown=args.markdown))
     info = machine_info()
-    print(f"\n{info['cpu']}, {info['nproc']} cores, torch {info['torch']}, {info['threads']} thread(s), "
-          f"load average {info['load_average']}, {info['date']}")
+    print(
+        f"\n{info['cpu']}, {info['nproc']} cores, torch {info['torch']}, {info['threads']} thread(s), "
+        f"load average {info['load_average']}, {info['date']}"
+    )
     if args.json:
         write_json(args.json, {"machine": info, "results": results})
     return 0

@@ -50,12 +50,19 @@ def soak(preset: str, num_envs: int, steps: int, warmup: int, sample_every: int,
         result = env.step(torch.rand(shape, generator=gen) * 2.0 - 1.0)
         episodes += int(result.done.sum())
         if t % sample_every == 0 or t == steps:
-            samples.append({"step": t, "rss_mib": resident_mib(), "episodes": episodes,
-                            "wall_s": time.perf_counter() - start})
+            samples.append(
+                {"step": t, "rss_mib": resident_mib(), "episodes": episodes, "wall_s": time.perf_counter() - start}
+            )
     after_warmup = next((s for s in samples if s["step"] >= warmup), samples[0])
     growth = samples[-1]["rss_mib"] / after_warmup["rss_mib"] - 1.0
-    return {"samples": samples, "rss_after_warmup_mib": after_warmup["rss_mib"], "rss_end_mib": samples[-1]["rss_mib"],
-            "growth": growth, "episodes": episodes, "wall_s": samples[-1]["wall_s"]}
+    return {
+        "samples": samples,
+        "rss_after_warmup_mib": after_warmup["rss_mib"],
+        "rss_end_mib": samples[-1]["rss_mib"],
+        "growth": growth,
+        "episodes": episodes,
+        "wall_s": samples[-1]["wall_s"],
+    }
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -76,14 +83,27 @@ def main(argv: Sequence[str] | None = None) -> int:
     every = args.sample_every if args.sample_every is not None else max(1, args.steps // 100)
     out = soak(args.preset, args.num_envs, args.steps, warmup, every)
     ok = out["growth"] <= args.limit
-    print(f"{args.preset}, B = {args.num_envs}, {args.steps:,} batched steps ({out['episodes']:,} episodes ended) in "
-          f"{out['wall_s'] / 60:.1f} min: resident memory {out['rss_after_warmup_mib']:.0f} MiB after {warmup:,} steps, "
-          f"{out['rss_end_mib']:.0f} MiB at the end, growth {100 * out['growth']:+.2f} % "
-          f"(limit {100 * args.limit:.0f} %): {'within' if ok else 'PAST THE LIMIT'}")
+    print(
+        f"{args.preset}, B = {args.num_envs}, {args.steps:,} batched steps ({out['episodes']:,} episodes ended) in "
+        f"{out['wall_s'] / 60:.1f} min: resident memory {out['rss_after_warmup_mib']:.0f} MiB after {warmup:,} steps, "
+        f"{out['rss_end_mib']:.0f} MiB at the end, growth {100 * out['growth']:+.2f} % "
+        f"(limit {100 * args.limit:.0f} %): {'within' if ok else 'PAST THE LIMIT'}"
+    )
     if args.json:
-        write_json(args.json, {"command": command_line("benchmarks/soak.py", argv), "machine": machine_info(("torch",)),
-                               "preset": args.preset, "num_envs": args.num_envs, "steps": args.steps, "warmup": warmup,
-                               "limit": args.limit, "within_limit": ok, **out})
+        write_json(
+            args.json,
+            {
+                "command": command_line("benchmarks/soak.py", argv),
+                "machine": machine_info(("torch",)),
+                "preset": args.preset,
+                "num_envs": args.num_envs,
+                "steps": args.steps,
+                "warmup": warmup,
+                "limit": args.limit,
+                "within_limit": ok,
+                **out,
+            },
+        )
     return 0 if ok else 1
 
 

@@ -58,13 +58,27 @@ CASES = {
     "all": [
         Case("12v4-calm", {}, steps=60, num_envs=64, seed=3, autoreset=False),
         Case("12v4-calm", ACOUSTIC_ALOHA, steps=60, num_envs=64, seed=3, autoreset=False),
-        *(Case(preset, options, steps=30, num_envs=16, seed=7) for preset, options in [
-            ("4v2-calm", {}), ("24v8-calm", {}), ("48v16-calm", {}), ("12v4-interfered", {}),
-            ("48v16-calm", ACOUSTIC_ALOHA), ("6v3-interfered", ACOUSTIC_ALOHA), ("12v4-calm", {**CLUTTER, **ACOUSTIC_ALOHA}),
-        ]),
-        *(Case(preset, options, steps=260, num_envs=48, seed=5, episode_steps=120) for preset, options in [
-            ("12v4-calm", {"network": {"kind": "ideal"}}), ("12v4-calm", {}), ("4v2-interfered", {}), ("6v3-calm", CLUTTER),
-        ]),
+        *(
+            Case(preset, options, steps=30, num_envs=16, seed=7)
+            for preset, options in [
+                ("4v2-calm", {}),
+                ("24v8-calm", {}),
+                ("48v16-calm", {}),
+                ("12v4-interfered", {}),
+                ("48v16-calm", ACOUSTIC_ALOHA),
+                ("6v3-interfered", ACOUSTIC_ALOHA),
+                ("12v4-calm", {**CLUTTER, **ACOUSTIC_ALOHA}),
+            ]
+        ),
+        *(
+            Case(preset, options, steps=260, num_envs=48, seed=5, episode_steps=120)
+            for preset, options in [
+                ("12v4-calm", {"network": {"kind": "ideal"}}),
+                ("12v4-calm", {}),
+                ("4v2-interfered", {}),
+                ("6v3-calm", CLUTTER),
+            ]
+        ),
     ],
 }
 
@@ -93,8 +107,9 @@ def _flatten(prefix: str, obj: Any, out: dict[str, str]) -> None:
 def run_case(case: Case) -> dict[str, str]:
     """The fingerprints of everything one case produces, by name."""
     overrides = {"episode": {"max_steps": case.episode_steps}} if case.episode_steps else {}
-    env = samarl.make_env(case.preset, num_envs=case.num_envs, seed=case.seed, autoreset=case.autoreset,
-                          **overrides, **case.options)
+    env = samarl.make_env(
+        case.preset, num_envs=case.num_envs, seed=case.seed, autoreset=case.autoreset, **overrides, **case.options
+    )
     out: dict[str, str] = {}
     _flatten("reset", env.reset(), out)
     gen = torch.Generator().manual_seed(case.seed + 1)
@@ -141,8 +156,10 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 0
     diff = differences(saved["fingerprints"], current)
     for case, names in diff.items():
-        print(f"{case}: {len(saved['fingerprints'].get(case, {}))} tensors, {len(names)} differ"
-              + (f": {', '.join(names[:5])}" + (" ..." if len(names) > 5 else "") if names else ""))
+        print(
+            f"{case}: {len(saved['fingerprints'].get(case, {}))} tensors, {len(names)} differ"
+            + (f": {', '.join(names[:5])}" + (" ..." if len(names) > 5 else "") if names else "")
+        )
     return 1 if any(diff.values()) else 0
 
 

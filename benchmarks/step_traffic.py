@@ -61,7 +61,7 @@ def _stage(lines: bool) -> str:
         path = Path(frame.f_code.co_filename)
         if "samarl" in path.parts and path.name not in _HELPERS:
             parts = path.parts
-            module = "/".join(parts[len(parts) - 1 - parts[::-1].index("samarl") + 1:])
+            module = "/".join(parts[len(parts) - 1 - parts[::-1].index("samarl") + 1 :])
             if lines:
                 return f"{module}:{frame.f_lineno} {frame.f_code.co_name}"
             return module.removesuffix(".py") + ":" + frame.f_code.co_name
@@ -97,8 +97,9 @@ class TrafficCounter(TorchDispatchMode):
         return out
 
 
-def measure(preset: str, num_envs: int, network: str | None, start: int, steps: int, seed: int = 0,
-            lines: bool = False) -> TrafficCounter:
+def measure(
+    preset: str, num_envs: int, network: str | None, start: int, steps: int, seed: int = 0, lines: bool = False
+) -> TrafficCounter:
     """Step samarl's environment `start` times, then count `steps` steps (by line with `lines`)."""
     stepper, _ = samarl_stepper(preset, num_envs, seed, network)
     for _ in range(start):
@@ -114,8 +115,14 @@ def table(counter: TrafficCounter, steps: int, top: int, markdown: bool = False)
     total_ops, total_bytes = sum(counter.ops.values()), sum(counter.bytes.values())
     rows = [["whole step", f"{total_ops / steps:.0f}", f"{total_bytes / steps / 1e6:.1f}", "100.0"]]
     for stage, moved in counter.bytes.most_common(top):
-        rows.append([stage, f"{counter.ops[stage] / steps:.0f}", f"{moved / steps / 1e6:.1f}",
-                     f"{100 * moved / total_bytes:.1f}"])
+        rows.append(
+            [
+                stage,
+                f"{counter.ops[stage] / steps:.0f}",
+                f"{moved / steps / 1e6:.1f}",
+                f"{100 * moved / total_bytes:.1f}",
+            ]
+        )
     return format_table(["stage (samarl function or line)", "operators/step", "MB/step", "% of bytes"], rows, markdown)
 
 
@@ -145,15 +152,22 @@ def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--preset", default="12v4-calm", help="samarl preset (default 12v4-calm)")
     p.add_argument("--num-envs", type=int, default=1024, help="batch size B (default 1024)")
-    p.add_argument("--network", choices=("acoustic", "ideal"), default="acoustic",
-                   help="the network the step runs over (default acoustic, the presets' own)")
+    p.add_argument(
+        "--network",
+        choices=("acoustic", "ideal"),
+        default="acoustic",
+        help="the network the step runs over (default acoustic, the presets' own)",
+    )
     p.add_argument("--from", dest="start", type=int, default=3, help="steps taken before counting (default 3)")
     p.add_argument("--steps", type=int, default=20, help="steps counted (default 20: one task-allocation period)")
     p.add_argument("--top", type=int, default=20, help="stages listed, by bytes (default 20)")
     p.add_argument("--lines", action="store_true", help="by source line instead of by function")
     p.add_argument("--markdown", action="store_true", help="print the table as markdown")
-    p.add_argument("--bandwidth", action="store_true",
-                   help="instead, time an elementwise product at operand sizes from 12,288 to 7,077,888 floats")
+    p.add_argument(
+        "--bandwidth",
+        action="store_true",
+        help="instead, time an elementwise product at operand sizes from 12,288 to 7,077,888 floats",
+    )
     args = p.parse_args(argv)
     for name in ("num_envs", "steps", "top"):
         if getattr(args, name) < 1:
@@ -168,14 +182,24 @@ def main(argv: Sequence[str] | None = None) -> None:
     set_threads(1)
     if args.bandwidth:
         headers = ["floats per operand", "a * b µs", "GB/s", "mul(out=) µs", "GB/s"]
-        rows = [[f"{n:,}", f"{us:.1f}", f"{gbs:.1f}", f"{us_out:.1f}", f"{gbs_out:.1f}"]
-                for n, us, gbs, us_out, gbs_out in bandwidth()]
+        rows = [
+            [f"{n:,}", f"{us:.1f}", f"{gbs:.1f}", f"{us_out:.1f}", f"{gbs_out:.1f}"]
+            for n, us, gbs, us_out, gbs_out in bandwidth()
+        ]
         print(format_table(headers, rows, args.markdown))
         return
-    counter = measure(args.preset, args.num_envs, None if args.network == "acoustic" else args.network,
-                      args.start, args.steps, lines=args.lines)
-    print(f"samarl `{args.preset}` over the {args.network} network, B = {args.num_envs}, "
-          f"{args.steps} steps from step {args.start}: per step\n")
+    counter = measure(
+        args.preset,
+        args.num_envs,
+        None if args.network == "acoustic" else args.network,
+        args.start,
+        args.steps,
+        lines=args.lines,
+    )
+    print(
+        f"samarl `{args.preset}` over the {args.network} network, B = {args.num_envs}, "
+        f"{args.steps} steps from step {args.start}: per step\n"
+    )
     print(table(counter, args.steps, args.top, args.markdown))
 
 

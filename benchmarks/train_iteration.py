@@ -24,8 +24,14 @@ from benchmarks.common import set_threads  # noqa: E402
 PARTS = ("act", "env", "record", "update")
 
 
-def measure(algo_name: str, preset: str, num_envs: int, iterations: int, overrides: dict | None = None,
-            scenario: dict | None = None) -> list[dict[str, float]]:
+def measure(
+    algo_name: str,
+    preset: str,
+    num_envs: int,
+    iterations: int,
+    overrides: dict | None = None,
+    scenario: dict | None = None,
+) -> list[dict[str, float]]:
     """Seconds of each part, one dict per iteration."""
     import samarl
     from samarl.algos.registry import make_algorithm
@@ -73,7 +79,11 @@ def main(argv: Sequence[str] | None = None) -> list[dict[str, float]]:
     print("|---:|" + "---:|" * (len(PARTS) + 1))
     for k, row in enumerate(rows):
         total = sum(row.values())
-        print(f"| {k} | " + " | ".join(f"{row[part]:.2f} ({row[part] / total:.0%})" for part in PARTS) + f" | {total:.2f} |")
+        print(
+            f"| {k} | "
+            + " | ".join(f"{row[part]:.2f} ({row[part] / total:.0%})" for part in PARTS)
+            + f" | {total:.2f} |"
+        )
     return rows
 
 

@@ -56,7 +56,16 @@ if __package__ in (None, ""):  # run as a script: make the `benchmarks` folder i
 
 import samarl
 from benchmarks.common import (
-    command_line, format_table, load_average, machine_info, median, set_threads, steps_for, time_steps, warm_up, write_json,
+    command_line,
+    format_table,
+    load_average,
+    machine_info,
+    median,
+    set_threads,
+    steps_for,
+    time_steps,
+    warm_up,
+    write_json,
 )
 from samarl.algos.core.base import OffPolicyAlgorithm
 from samarl.algos.maa3c import default_worker_count
@@ -319,9 +328,10 @@ def measure_case(preset: str, algorithms: Sequence[str], settings: Settings, log
             t.collect_steps = settings.steps or steps_for(per_step, settings.target_s, 1, settings.max_s, shared.period)
             t.update_work = t.size_updates(settings)
         for r in range(settings.repeats):
-            for t in trainees[r % len(trainees):] + trainees[: r % len(trainees)]:  # rotate who goes first
-                t.result.collect.runs.append(Run(*timed(t.collect_step, t.collect_steps), t.collect_steps,
-                                                 t.collect_steps * shared.env.num_envs))
+            for t in trainees[r % len(trainees) :] + trainees[: r % len(trainees)]:  # rotate who goes first
+                t.result.collect.runs.append(
+                    Run(*timed(t.collect_step, t.collect_steps), t.collect_steps, t.collect_steps * shared.env.num_envs)
+                )
                 run = t.timed_updates(t.update_work)
                 if run is not None:
                     t.result.update.runs.append(run)
@@ -362,8 +372,17 @@ def table(cases: Sequence[Case], markdown: bool = False, clock: str = "cpu") -> 
     def per_update(run: Run) -> float:
         return run.time(clock) / max(run.count, 1)
 
-    headers = ["preset", "algorithm", "collect trans/s", "× scripted", "ms/update", "updates/s",
-               "update time × MADDPG", "trans/s learned", f"train s / {PER_TRANSITIONS // 1000}k trans"]
+    headers = [
+        "preset",
+        "algorithm",
+        "collect trans/s",
+        "× scripted",
+        "ms/update",
+        "updates/s",
+        "update time × MADDPG",
+        "trans/s learned",
+        f"train s / {PER_TRANSITIONS // 1000}k trans",
+    ]
     rows = []
     for c in cases:
         scripted = c.results[SCRIPTED].collect
@@ -371,13 +390,24 @@ def table(cases: Sequence[Case], markdown: bool = False, clock: str = "cpu") -> 
         for name, t in c.results.items():
             if clock == "cpu" and t.kind == "asynchronous":
                 name += "*"
-            row = [c.preset, name, f"{t.collect.transitions_rate(clock):,.0f}",
-                   _ratio(paired_ratio(t.collect, scripted, collect_rate))]
+            row = [
+                c.preset,
+                name,
+                f"{t.collect.transitions_rate(clock):,.0f}",
+                _ratio(paired_ratio(t.collect, scripted, collect_rate)),
+            ]
             if t.update.runs:
-                vs = "—" if reference is None or t.kind == "asynchronous" else _ratio(
-                    paired_ratio(t.update, reference.update, per_update))
-                row += [f"{1000 * t.update.seconds_per(clock):,.1f}", f"{t.update.rate(clock):,.1f}", vs,
-                        f"{t.update.transitions_rate(clock):,.0f}"]
+                vs = (
+                    "—"
+                    if reference is None or t.kind == "asynchronous"
+                    else _ratio(paired_ratio(t.update, reference.update, per_update))
+                )
+                row += [
+                    f"{1000 * t.update.seconds_per(clock):,.1f}",
+                    f"{t.update.rate(clock):,.1f}",
+                    vs,
+                    f"{t.update.transitions_rate(clock):,.0f}",
+                ]
             else:
                 row += ["—"] * 4
             seconds = training_seconds(t, c.num_envs, clock)
@@ -385,16 +415,26 @@ def table(cases: Sequence[Case], markdown: bool = False, clock: str = "cpu") -> 
             rows.append(row)
     text = format_table(headers, rows, markdown)
     if any(row[1].endswith("*") for row in rows):
-        text += ("\n\n* update columns: the workers' collected transitions and gradient steps per wall-clock "
-                 "second (their CPU time is not this process's)")
+        text += (
+            "\n\n* update columns: the workers' collected transitions and gradient steps per wall-clock "
+            "second (their CPU time is not this process's)"
+        )
     return text
 
 
 def contention(cases: Sequence[Case]) -> float:
     """Median wall-clock over CPU seconds of the in-process runs: 1 on a free core, more while
     other jobs hold it."""
-    return median([r.seconds / r.cpu_seconds for c in cases for t in c.results.values()
-                   for m in (t.collect, t.update) for r in m.runs if r.cpu_seconds])
+    return median(
+        [
+            r.seconds / r.cpu_seconds
+            for c in cases
+            for t in c.results.values()
+            for m in (t.collect, t.update)
+            for r in m.runs
+            if r.cpu_seconds
+        ]
+    )
 
 
 def as_json(cases: Sequence[Case], settings: Settings, command: str, machine: dict[str, Any]) -> dict[str, Any]:
@@ -409,13 +449,24 @@ def as_json(cases: Sequence[Case], settings: Settings, command: str, machine: di
             "seconds": "wall-clock; cpu_seconds: this process's CPU time (null for MA-A3C's workers)",
             "collect": "count = batched steps of num_envs environments; transitions = num_envs * count",
             "update": "count = updates (MA-A3C: worker gradient steps); transitions = learned from "
-                      "(off-policy: batch_size per update; MAPPO: rollout_length * num_envs; MA-A3C: collected)",
+            "(off-policy: batch_size per update; MAPPO: rollout_length * num_envs; MA-A3C: collected)",
         },
         "cases": [
-            {"preset": c.preset, "n_agents": c.n_agents, "num_envs": c.num_envs, "algorithms": {
-                name: {"kind": t.kind, "collect": runs(t.collect), "update": runs(t.update),
-                       "transitions_per_update": t.transitions_per_update, **t.details}
-                for name, t in c.results.items()}}
+            {
+                "preset": c.preset,
+                "n_agents": c.n_agents,
+                "num_envs": c.num_envs,
+                "algorithms": {
+                    name: {
+                        "kind": t.kind,
+                        "collect": runs(t.collect),
+                        "update": runs(t.update),
+                        "transitions_per_update": t.transitions_per_update,
+                        **t.details,
+                    }
+                    for name, t in c.results.items()
+                },
+            }
             for c in cases
         ],
     }
@@ -423,6 +474,7 @@ def as_json(cases: Sequence[Case], settings: Settings, command: str, machine: di
 
 def cases_from_json(payload: dict[str, Any]) -> list[Case]:
     """The cases of a run saved by `as_json`."""
+
     def measurement(runs: list[dict[str, Any]]) -> Measurement:
         return Measurement([Run(**r) for r in runs])
 
@@ -431,16 +483,36 @@ def cases_from_json(payload: dict[str, Any]) -> list[Case]:
         results = {}
         for name, a in c["algorithms"].items():
             details = {k: v for k, v in a.items() if k not in ("kind", "collect", "update", "transitions_per_update")}
-            results[name] = Result(name, a["kind"], measurement(a["collect"]), measurement(a["update"]),
-                                   a["transitions_per_update"], details)
+            results[name] = Result(
+                name,
+                a["kind"],
+                measurement(a["collect"]),
+                measurement(a["update"]),
+                a["transitions_per_update"],
+                details,
+            )
         cases.append(Case(c["preset"], c["n_agents"], c["num_envs"], results))
     return cases
 
 
-FULL = {"presets": "4v2-calm,12v4-calm", "algorithms": ",".join(ALGORITHMS), "num_envs": Settings.num_envs,
-        "batch_size": Settings.batch_size, "fill": Settings.fill, "repeats": Settings.repeats}
-QUICK = {"presets": "4v2-calm", "algorithms": ",".join(ALGORITHMS), "num_envs": 4, "batch_size": 32, "fill": 32,
-         "repeats": 1, "steps": 2, "updates": 1}
+FULL = {
+    "presets": "4v2-calm,12v4-calm",
+    "algorithms": ",".join(ALGORITHMS),
+    "num_envs": Settings.num_envs,
+    "batch_size": Settings.batch_size,
+    "fill": Settings.fill,
+    "repeats": Settings.repeats,
+}
+QUICK = {
+    "presets": "4v2-calm",
+    "algorithms": ",".join(ALGORITHMS),
+    "num_envs": 4,
+    "batch_size": 32,
+    "fill": 32,
+    "repeats": 1,
+    "steps": 2,
+    "updates": 1,
+}
 
 
 def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
@@ -449,19 +521,36 @@ def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
     p.add_argument("--algorithms", help="comma-separated algorithms (default: all of the registry)")
     p.add_argument("--num-envs", type=int, help=f"B, environments stepped together (default {Settings.num_envs})")
     p.add_argument("--batch-size", type=int, help=f"off-policy minibatch (default {Settings.batch_size})")
-    p.add_argument("--buffer-size", type=int, default=Settings.buffer_size,
-                   help=f"off-policy replay capacity in rows (default {Settings.buffer_size})")
-    p.add_argument("--fill", type=int, help=f"transitions in the replay buffer before updates are timed (default {Settings.fill})")
+    p.add_argument(
+        "--buffer-size",
+        type=int,
+        default=Settings.buffer_size,
+        help=f"off-policy replay capacity in rows (default {Settings.buffer_size})",
+    )
+    p.add_argument(
+        "--fill", type=int, help=f"transitions in the replay buffer before updates are timed (default {Settings.fill})"
+    )
     p.add_argument("--steps", type=int, help="timed collection steps per run (default: about --target-s seconds)")
-    p.add_argument("--updates", type=int, help="timed updates per run (MA-A3C: worker segments; default: about --target-s seconds)")
-    p.add_argument("--repeats", type=int, help=f"timed runs per measurement, the median counts (default {Settings.repeats})")
+    p.add_argument(
+        "--updates", type=int, help="timed updates per run (MA-A3C: worker segments; default: about --target-s seconds)"
+    )
+    p.add_argument(
+        "--repeats", type=int, help=f"timed runs per measurement, the median counts (default {Settings.repeats})"
+    )
     p.add_argument("--target-s", type=float, default=Settings.target_s, help="seconds a timed run aims for")
     p.add_argument("--threads", type=int, default=1, help="torch intra-op threads (default 1, as the trainer)")
-    p.add_argument("--clock", choices=("cpu", "wall"), default="cpu",
-                   help="what the table divides by: this process's CPU seconds (default; leaves out the time other "
-                        "jobs held the core; MA-A3C's workers are always wall-clock) or wall-clock seconds")
-    p.add_argument("--quick", action="store_true",
-                   help="a tiny run: 4v2-calm, B = 4, batch 32, 2 steps and 1 update per run, one repeat")
+    p.add_argument(
+        "--clock",
+        choices=("cpu", "wall"),
+        default="cpu",
+        help="what the table divides by: this process's CPU seconds (default; leaves out the time other "
+        "jobs held the core; MA-A3C's workers are always wall-clock) or wall-clock seconds",
+    )
+    p.add_argument(
+        "--quick",
+        action="store_true",
+        help="a tiny run: 4v2-calm, B = 4, batch 32, 2 steps and 1 update per run, one repeat",
+    )
     p.add_argument("--json", metavar="PATH", help="write the runs, the command and the machine to PATH")
     p.add_argument("--markdown", action="store_true", help="print the table as markdown")
     p.add_argument("--from-json", metavar="PATH", help="instead, print the table of a run saved with --json")
@@ -486,18 +575,33 @@ def main(argv: Sequence[str] | None = None) -> list[Case]:
         print(table(cases, markdown=args.markdown, clock=args.clock))
         return cases
     set_threads(args.threads)
-    settings = Settings(num_envs=args.num_envs, batch_size=args.batch_size, buffer_size=args.buffer_size, fill=args.fill,
-                        repeats=args.repeats, target_s=args.target_s, steps=args.steps, updates=args.updates)
+    settings = Settings(
+        num_envs=args.num_envs,
+        batch_size=args.batch_size,
+        buffer_size=args.buffer_size,
+        fill=args.fill,
+        repeats=args.repeats,
+        target_s=args.target_s,
+        steps=args.steps,
+        updates=args.updates,
+    )
     machine = machine_info(packages=("samarl",))
-    print(f"{machine['cpu']}, {machine['nproc']} cores, torch {machine['torch']}, {machine['threads']} threads, "
-          f"load average {machine['load_average']}", flush=True)
-    cases = [measure_case(preset, args.algorithms, settings, log=lambda line: print(line, flush=True))
-             for preset in args.presets]
+    print(
+        f"{machine['cpu']}, {machine['nproc']} cores, torch {machine['torch']}, {machine['threads']} threads, "
+        f"load average {machine['load_average']}",
+        flush=True,
+    )
+    cases = [
+        measure_case(preset, args.algorithms, settings, log=lambda line: print(line, flush=True))
+        for preset in args.presets
+    ]
     machine["load_average_after"] = load_average()
     machine["wall_over_cpu"] = round(contention(cases), 2)
-    print(f"\nB = {settings.num_envs}, off-policy batch {settings.batch_size}; medians of {settings.repeats}, "
-          f"{args.clock} seconds (load average after: {machine['load_average_after']}; wall-clock / CPU time of "
-          f"the in-process runs: {machine['wall_over_cpu']})\n")
+    print(
+        f"\nB = {settings.num_envs}, off-policy batch {settings.batch_size}; medians of {settings.repeats}, "
+        f"{args.clock} seconds (load average after: {machine['load_average_after']}; wall-clock / CPU time of "
+        f"the in-process runs: {machine['wall_over_cpu']})\n"
+    )
     print(table(cases, markdown=args.markdown, clock=args.clock))
     if args.json:
         write_json(args.json, as_json(cases, settings, command_line("train_throughput.py", argv), machine))

@@ -60,8 +60,12 @@ print(json.dumps(medians))
 def block_medians(src: Path, preset: str, num_envs: int, network: str, skip: int, blocks: int) -> list[float]:
     """One process with `src` first on the path: the median ms of each block of 10 steps."""
     env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(src), os.environ.get("PYTHONPATH", "")]).rstrip(os.pathsep)}
-    out = subprocess.run([sys.executable, "-c", _CHILD, preset, str(num_envs), network, str(skip), str(blocks)],
-                         env=env, capture_output=True, text=True)
+    out = subprocess.run(
+        [sys.executable, "-c", _CHILD, preset, str(num_envs), network, str(skip), str(blocks)],
+        env=env,
+        capture_output=True,
+        text=True,
+    )
     if out.returncode != 0:
         raise RuntimeError(f"the timing process for {src} failed:\n{out.stderr[-2000:]}")
     return json.loads(out.stdout.strip().splitlines()[-1])
@@ -76,8 +80,12 @@ def compare(before: str, preset: str, num_envs: int, network: str, rounds: int, 
     """Block medians of the tree at `before` and of the working tree, `rounds` alternations."""
     with tempfile.TemporaryDirectory() as tmp:
         tree = Path(tmp) / "before"
-        subprocess.run(["git", "-C", str(REPO), "worktree", "add", "--detach", str(tree), before],
-                       check=True, capture_output=True, text=True)
+        subprocess.run(
+            ["git", "-C", str(REPO), "worktree", "add", "--detach", str(tree), before],
+            check=True,
+            capture_output=True,
+            text=True,
+        )
         try:
             times = {"before": [], "after": []}
             for _ in range(rounds):
@@ -90,9 +98,13 @@ def compare(before: str, preset: str, num_envs: int, network: str, rounds: int, 
 
 def table(result: dict, before: str, markdown: bool = False) -> str:
     s = result["summary"]
-    rows = [[name, *(f"{s[key][q]:.1f}" for q in ("min", "p10", "p25", "median")), str(s[key]["n"])]
-            for key, name in (("before", before), ("after", "working tree"))]
-    rows.append(["after / before", *(f"{s['after'][q] / s['before'][q]:.2f}" for q in ("min", "p10", "p25", "median")), ""])
+    rows = [
+        [name, *(f"{s[key][q]:.1f}" for q in ("min", "p10", "p25", "median")), str(s[key]["n"])]
+        for key, name in (("before", before), ("after", "working tree"))
+    ]
+    rows.append(
+        ["after / before", *(f"{s['after'][q] / s['before'][q]:.2f}" for q in ("min", "p10", "p25", "median")), ""]
+    )
     return format_table(["tree", "min ms", "p10 ms", "p25 ms", "median ms", "blocks"], rows, markdown)
 
 
@@ -109,16 +121,21 @@ def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
     p.add_argument("--json", type=Path, metavar="PATH", help="write every block median, the command and the machine")
     args = p.parse_args(argv)
     if min(args.num_envs, args.rounds, args.blocks) < 1 or args.skip < 0:
-        p.error(f"--num-envs {args.num_envs}, --rounds {args.rounds}, --blocks {args.blocks} must be at least 1 "
-                f"and --skip {args.skip} at least 0")
+        p.error(
+            f"--num-envs {args.num_envs}, --rounds {args.rounds}, --blocks {args.blocks} must be at least 1 "
+            f"and --skip {args.skip} at least 0"
+        )
     return args
 
 
 def main(argv: Sequence[str] | None = None) -> dict:
     args = parse_args(argv)
     machine = machine_info(packages=("samarl",))
-    print(f"{machine['cpu']}, {machine['nproc']} cores, load average {machine['load_average']}; {args.preset}, "
-          f"B = {args.num_envs}, {args.network} network, {args.before} against the working tree", flush=True)
+    print(
+        f"{machine['cpu']}, {machine['nproc']} cores, load average {machine['load_average']}; {args.preset}, "
+        f"B = {args.num_envs}, {args.network} network, {args.before} against the working tree",
+        flush=True,
+    )
     result = compare(args.before, args.preset, args.num_envs, args.network, args.rounds, args.skip, args.blocks)
     print(table(result, args.before, markdown=args.markdown))
     if args.json:

@@ -95,8 +95,12 @@ def rank(q, expert, obs, state, taken, generator: torch.Generator) -> dict[str, 
         pairs = obs.shape[0]
         q_scripted = q(state, joint_actions(scripted))  # [pairs, N]
         out = {"Q mean": float(q_scripted.mean())}
-        others = {"buffer action": taken, "random": torch.rand(scripted.shape, generator=generator) * 2 - 1,
-                  "zero": torch.zeros_like(scripted), "opposite": -scripted}
+        others = {
+            "buffer action": taken,
+            "random": torch.rand(scripted.shape, generator=generator) * 2 - 1,
+            "zero": torch.zeros_like(scripted),
+            "opposite": -scripted,
+        }
         own = torch.eye(n, dtype=torch.bool).view(n, 1, n, 1)  # variant i changes agent i's action only
         for name, other in others.items():
             # All N variants in one critic pass: [N, pairs, N, A] joint actions, agent i's Q of variant i.
@@ -116,8 +120,12 @@ def probe(algo, expert, num_envs: int, generator: torch.Generator, cuts: list[in
     figures = rank(lambda x, joint: algo.q_values(algo.critic, x, joint)[0], expert, obs, state, taken, generator)
     with torch.no_grad():
         off = (actor_action(algo.actor, obs).clamp(-1, 1) - expert(obs)).norm(dim=-1).mean()
-    return {"Q mean": figures.pop("Q mean"), "discounted return mean": float(returns[idx].mean()),
-            "|actor - scripted|": float(off), **figures}
+    return {
+        "Q mean": figures.pop("Q mean"),
+        "discounted return mean": float(returns[idx].mean()),
+        "|actor - scripted|": float(off),
+        **figures,
+    }
 
 
 class AdvantageCritic(nn.Module):
@@ -143,8 +151,17 @@ class AdvantageCritic(nn.Module):
         return self.v(state, joint.shape[1]) + self.a(state, joint) - self.a(state, reference)
 
 
-def fit_to_returns(algo, fresh, expert, num_envs: int, cuts: list[int], epochs: int,
-                   generator: torch.Generator, form: str = "plain", horizon: int = RETURN_HORIZON) -> dict[str, float]:
+def fit_to_returns(
+    algo,
+    fresh,
+    expert,
+    num_envs: int,
+    cuts: list[int],
+    epochs: int,
+    generator: torch.Generator,
+    form: str = "plain",
+    horizon: int = RETURN_HORIZON,
+) -> dict[str, float]:
     """A fresh critic regressed on the complete rows' Monte-Carlo returns (`horizon` steps)
     instead of TD targets, for `epochs` passes (Adam, the algorithm's critic learning rate, batch
     1024); 10 % of the rows held out. Then asked, on held-out rows, what the TD-trained critic was
@@ -153,10 +170,12 @@ def fit_to_returns(algo, fresh, expert, num_envs: int, cuts: list[int], epochs: 
     returns, complete = buffer_returns(algo, num_envs, cuts, horizon)
     rows = torch.nonzero(complete).squeeze(-1)
     if rows.numel() < 100:
-        raise ValueError(f"{rows.numel()} rows have {horizon} steps of their episode after them: "
-                         "collect more critic steps (--critic-warmup-steps)")
+        raise ValueError(
+            f"{rows.numel()} rows have {horizon} steps of their episode after them: "
+            "collect more critic steps (--critic-warmup-steps)"
+        )
     rows = rows[torch.randperm(rows.numel(), generator=generator)]
-    held, train = rows[: rows.numel() // 10], rows[rows.numel() // 10:]
+    held, train = rows[: rows.numel() // 10], rows[rows.numel() // 10 :]
     storage = algo.buffer.storage
     if form == "plain":
         critic = fresh.critic
@@ -191,13 +210,18 @@ def fit_to_returns(algo, fresh, expert, num_envs: int, cuts: list[int], epochs: 
     with torch.no_grad():
         residual = float(((q_of(held) - returns[held]) ** 2).mean())
         r2 = 1.0 - residual / float(returns[held].var())
-        rms = residual ** 0.5
+        rms = residual**0.5
     pick = held[torch.randint(held.numel(), (min(PAIRS, held.numel()),), generator=generator)]
     figures = rank(q, expert, storage["obs"][pick], storage["state"][pick], storage["actions"][pick], generator)
     with torch.no_grad():
         figures["Q mean"] = float(q_of(pick).mean())  # the buffer's actions, the reference term included
-    return {"rows": float(rows.numel()), "held-out R^2": r2, "held-out RMS error": rms,
-            "return mean": float(returns[pick].mean()), **figures}
+    return {
+        "rows": float(rows.numel()),
+        "held-out R^2": r2,
+        "held-out RMS error": rms,
+        "return mean": float(returns[pick].mean()),
+        **figures,
+    }
 
 
 def main() -> None:
@@ -205,57 +229,107 @@ def main() -> None:
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--critic-warmup-steps", type=int, default=8_000)
     parser.add_argument("--finetune-steps", type=int, default=4_000)
-    parser.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
-                        help="scenario override for the worlds, e.g. episode.dt_s=5 (repeatable)")
+    parser.add_argument(
+        "--set",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="scenario override for the worlds, e.g. episode.dt_s=5 (repeatable)",
+    )
     parser.add_argument("--updates-per-step", type=float, default=1.0, help="critic updates per batched step")
-    parser.add_argument("--fit-returns", type=int, default=0, metavar="EPOCHS",
-                        help="also regress a fresh critic on the Monte-Carlo returns after the critic phase")
-    parser.add_argument("--return-horizon", type=int, default=RETURN_HORIZON,
-                        help="steps of its episode a row needs after it to count as complete for the fit")
-    parser.add_argument("--fit-form", action="append", choices=("plain", "advantage"), default=None,
-                        help="the fitted critic's form (repeatable; default plain): MATD3's, or V(s) + A(s, a) - A(s, mu(s))")
-    parser.add_argument("--algo-set", action="append", default=[], metavar="KEY=VALUE",
-                        help="MATD3 configuration override, e.g. exploration_noise=0.5 (repeatable)")
+    parser.add_argument(
+        "--fit-returns",
+        type=int,
+        default=0,
+        metavar="EPOCHS",
+        help="also regress a fresh critic on the Monte-Carlo returns after the critic phase",
+    )
+    parser.add_argument(
+        "--return-horizon",
+        type=int,
+        default=RETURN_HORIZON,
+        help="steps of its episode a row needs after it to count as complete for the fit",
+    )
+    parser.add_argument(
+        "--fit-form",
+        action="append",
+        choices=("plain", "advantage"),
+        default=None,
+        help="the fitted critic's form (repeatable; default plain): MATD3's, or V(s) + A(s, a) - A(s, mu(s))",
+    )
+    parser.add_argument(
+        "--algo-set",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="MATD3 configuration override, e.g. exploration_noise=0.5 (repeatable)",
+    )
     args = parser.parse_args()
     torch.set_num_threads(1)
     try:
-        config = ImitationConfig(critic_warmup_steps=args.critic_warmup_steps, finetune_steps=args.finetune_steps,
-                                 updates_per_step=args.updates_per_step, overrides=dict(parse_cli_override(text) for text in args.set),
-                                 algo_overrides=dict(parse_cli_override(text) for text in args.algo_set))
+        config = ImitationConfig(
+            critic_warmup_steps=args.critic_warmup_steps,
+            finetune_steps=args.finetune_steps,
+            updates_per_step=args.updates_per_step,
+            overrides=dict(parse_cli_override(text) for text in args.set),
+            algo_overrides=dict(parse_cli_override(text) for text in args.algo_set),
+        )
         if config.critic_warmup_steps + config.finetune_steps > 1_000_000:
             parser.error("the probe reads the replay buffer unwrapped: at most 1,000,000 steps in all")
-        env = samarl.make_env(config.preset, num_envs=config.num_envs, seed=args.seed, autoreset=True,
-                              overrides=config.overrides)
+        env = samarl.make_env(
+            config.preset, num_envs=config.num_envs, seed=args.seed, autoreset=True, overrides=config.overrides
+        )
         algo = build_imitator("matd3", env, config, args.seed)
     except ValueError as error:  # ConfigError included
         parser.error(str(error))
     if args.fit_returns and algo.config.n_step > 1:
         parser.error("--fit-returns sums the one-step rewards of the buffer: it needs n_step = 1")
     if args.fit_returns < 0 or args.return_horizon < 1:
-        parser.error(f"--fit-returns {args.fit_returns} must be at least 0, --return-horizon {args.return_horizon} at least 1")
+        parser.error(
+            f"--fit-returns {args.fit_returns} must be at least 0, --return-horizon {args.return_horizon} at least 1"
+        )
     dagger(algo, env, config, args.seed)
     expert = ScriptedController.for_env(env)
     probe_generator = torch.Generator().manual_seed(1)
-    print(f"MATD3, 4v2-calm, seed {args.seed}, {PAIRS} transitions from the replay buffer per probe"
-          + "".join(f", {text}" for text in args.set + args.algo_set)
-          + (f", {args.updates_per_step:g} updates per batched step" if args.updates_per_step != 1.0 else ""))
+    print(
+        f"MATD3, 4v2-calm, seed {args.seed}, {PAIRS} transitions from the replay buffer per probe"
+        + "".join(f", {text}" for text in args.set + args.algo_set)
+        + (f", {args.updates_per_step:g} updates per batched step" if args.updates_per_step != 1.0 else "")
+    )
     cuts: list[int] = []
     for phase, steps in (("critic only", args.critic_warmup_steps), ("then all", args.finetune_steps)):
         if steps == 0:
             continue
-        finetune(algo, env, ImitationConfig(critic_warmup_steps=steps, updates_per_step=args.updates_per_step)
-                 if phase == "critic only" else ImitationConfig(finetune_steps=steps, updates_per_step=args.updates_per_step),
-                 seed=args.seed)
+        finetune(
+            algo,
+            env,
+            ImitationConfig(critic_warmup_steps=steps, updates_per_step=args.updates_per_step)
+            if phase == "critic only"
+            else ImitationConfig(finetune_steps=steps, updates_per_step=args.updates_per_step),
+            seed=args.seed,
+        )
         cuts.append(algo.buffer.size)
         figures = probe(algo, expert, env.num_envs, probe_generator, cuts)
         print(f"after {steps} steps, {phase}: " + ", ".join(f"{k} {v:.3f}" for k, v in figures.items()), flush=True)
         if phase == "critic only" and args.fit_returns:
             for form in args.fit_form or ["plain"]:
                 fresh = build_imitator("matd3", env, config, args.seed + 1)
-                figures = fit_to_returns(algo, fresh, expert, env.num_envs, cuts, args.fit_returns, probe_generator, form,
-                                         args.return_horizon)
-                print(f"a fresh {form} critic regressed on the returns, {args.fit_returns} epochs: "
-                      + ", ".join(f"{k} {v:.3f}" for k, v in figures.items()), flush=True)
+                figures = fit_to_returns(
+                    algo,
+                    fresh,
+                    expert,
+                    env.num_envs,
+                    cuts,
+                    args.fit_returns,
+                    probe_generator,
+                    form,
+                    args.return_horizon,
+                )
+                print(
+                    f"a fresh {form} critic regressed on the returns, {args.fit_returns} epochs: "
+                    + ", ".join(f"{k} {v:.3f}" for k, v in figures.items()),
+                    flush=True,
+                )
 
 
 if __name__ == "__main__":

@@ -32,10 +32,28 @@ ON_POLICY = {"mappo", "maa3c"}
 
 def command(algo: str, preset: str, steps: int, run_dir: Path, resume: bool) -> list[str]:
     cmd = [
-        sys.executable, "-m", "samarl.cli", "train", "--algo", algo, "--preset", preset, "--steps", str(steps),
-        "--num-envs", "4", "--eval-episodes", "2", "--run-dir", str(run_dir),
-        "--set", "episode.max_steps=50",
-        "--trainer-set", f"checkpoint_interval={steps // 4}", "--trainer-set", f"eval_interval={steps // 2}",
+        sys.executable,
+        "-m",
+        "samarl.cli",
+        "train",
+        "--algo",
+        algo,
+        "--preset",
+        preset,
+        "--steps",
+        str(steps),
+        "--num-envs",
+        "4",
+        "--eval-episodes",
+        "2",
+        "--run-dir",
+        str(run_dir),
+        "--set",
+        "episode.max_steps=50",
+        "--trainer-set",
+        f"checkpoint_interval={steps // 4}",
+        "--trainer-set",
+        f"eval_interval={steps // 2}",
     ]
     if algo not in ON_POLICY:
         cmd += OFF_POLICY_SET + ["--trainer-set", f"warmup_steps={steps // 8}"]
@@ -48,13 +66,19 @@ def check_one(algo: str, preset: str, steps: int, out: Path, timeout_s: float) -
     run_dir = out / algo
     env = {**os.environ, "PYTHONUNBUFFERED": "1"}
     log = open(out / f"{algo}.log", "w")
-    first = subprocess.Popen(command(algo, preset, steps, run_dir, resume=False), stdout=log, stderr=subprocess.STDOUT, env=env)
+    first = subprocess.Popen(
+        command(algo, preset, steps, run_dir, resume=False), stdout=log, stderr=subprocess.STDOUT, env=env
+    )
     start = time.monotonic()
     checkpoint = run_dir / "checkpoint.pt"
     while not checkpoint.exists() and first.poll() is None and time.monotonic() - start < timeout_s:
         time.sleep(0.2)
     if first.poll() is not None:
-        return {"algo": algo, "ok": False, "why": f"the first run ended (rc {first.returncode}) before it could be killed"}
+        return {
+            "algo": algo,
+            "ok": False,
+            "why": f"the first run ended (rc {first.returncode}) before it could be killed",
+        }
     if not checkpoint.exists():
         first.kill()
         return {"algo": algo, "ok": False, "why": f"no checkpoint after {timeout_s:.0f} s"}
@@ -62,8 +86,13 @@ def check_one(algo: str, preset: str, steps: int, out: Path, timeout_s: float) -
     first.wait()
     log_at_kill = run_dir / "episodes.jsonl"
     lines_at_kill = len(log_at_kill.read_text().splitlines()) if log_at_kill.exists() else 0
-    resumed = subprocess.run(command(algo, preset, steps, run_dir, resume=True), stdout=log, stderr=subprocess.STDOUT,
-                             env=env, timeout=timeout_s)
+    resumed = subprocess.run(
+        command(algo, preset, steps, run_dir, resume=True),
+        stdout=log,
+        stderr=subprocess.STDOUT,
+        env=env,
+        timeout=timeout_s,
+    )
     log.close()
     if resumed.returncode != 0:
         return {"algo": algo, "ok": False, "why": f"resume failed with rc {resumed.returncode}; see {algo}.log"}
@@ -75,9 +104,15 @@ def check_one(algo: str, preset: str, steps: int, out: Path, timeout_s: float) -
         problems.append("an episode is logged twice")
     if not evals or evals[-1]["env_step"] < steps:
         problems.append(f"the last evaluation is at {evals[-1]['env_step'] if evals else None}, not the budget {steps}")
-    return {"algo": algo, "ok": not problems, "why": "; ".join(problems) or "resumed and completed",
-            "episode_lines_at_kill": lines_at_kill, "episodes": len(ids),
-            "evaluations": [e["env_step"] for e in evals], "seconds": round(time.monotonic() - start, 1)}
+    return {
+        "algo": algo,
+        "ok": not problems,
+        "why": "; ".join(problems) or "resumed and completed",
+        "episode_lines_at_kill": lines_at_kill,
+        "episodes": len(ids),
+        "evaluations": [e["env_step"] for e in evals],
+        "seconds": round(time.monotonic() - start, 1),
+    }
 
 
 def main() -> int:

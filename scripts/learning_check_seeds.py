@@ -29,8 +29,14 @@ from samarl.experiments.evaluate import run_episodes
 # The settings of each slow check: tests/algos/test_mappo.py and tests/algos/test_samarl.py.
 CHECKS = {
     "mappo": {"num_envs": 32, "steps": 48_000, "warmup": 0, "eval_worlds": 8, "eval_seed": 10_000, "algo": {}},
-    "samarl": {"num_envs": 16, "steps": 12_000, "warmup": 2_000, "eval_worlds": 10, "eval_seed": 1_000_000,
-               "algo": {"buffer_size": 12_000}},
+    "samarl": {
+        "num_envs": 16,
+        "steps": 12_000,
+        "warmup": 2_000,
+        "eval_worlds": 10,
+        "eval_seed": 1_000_000,
+        "algo": {"buffer_size": 12_000},
+    },
 }
 
 
@@ -45,24 +51,37 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--algo", choices=sorted(CHECKS), default="mappo")
     parser.add_argument("--seeds", default="0,1,2,3", help="comma-separated training seeds")
-    parser.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
-                        help="configuration override of the trained policy (float values)")
+    parser.add_argument(
+        "--set",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="configuration override of the trained policy (float values)",
+    )
     args = parser.parse_args()
     torch.set_num_threads(1)  # as the tests and the trainer run
     check = CHECKS[args.algo]
     trained_set = {**check["algo"], **{key: float(value) for key, value in (item.split("=", 1) for item in args.set)}}
     episodes, eval_seed = check["eval_worlds"], check["eval_seed"]
-    print(f"{args.algo} on 4v2-calm, {check['steps']} environment steps of {check['num_envs']} worlds, "
-          f"{episodes} evaluation episodes (seed {eval_seed})")
+    print(
+        f"{args.algo} on 4v2-calm, {check['steps']} environment steps of {check['num_envs']} worlds, "
+        f"{episodes} evaluation episodes (seed {eval_seed})"
+    )
     # The two bars of reference, on the same worlds, as test_samarl.py's check computes them.
     bare = samarl.make_env("4v2-calm", num_envs=episodes, seed=eval_seed)
     gen = torch.Generator().manual_seed(0)
-    for name, policy in (("standing still", lambda obs: torch.zeros(obs.shape[:-1] + (3,))),
-                         ("random actions", lambda obs: torch.rand(obs.shape[:-1] + (3,), generator=gen) * 2 - 1)):
+    for name, policy in (
+        ("standing still", lambda obs: torch.zeros(obs.shape[:-1] + (3,))),
+        ("random actions", lambda obs: torch.rand(obs.shape[:-1] + (3,), generator=gen) * 2 - 1),
+    ):
         metrics, _ = run_episodes(bare, policy, seed=eval_seed)
-        print(f"{name}: return {metrics['return'].mean():.1f}, collisions per episode {metrics['collisions'].mean():.1f}")
-    print("| seed | untrained: return stochastic, deterministic; formation (stochastic) "
-          "| trained: return stochastic, deterministic; formation (stochastic) | formation ratio |")
+        print(
+            f"{name}: return {metrics['return'].mean():.1f}, collisions per episode {metrics['collisions'].mean():.1f}"
+        )
+    print(
+        "| seed | untrained: return stochastic, deterministic; formation (stochastic) "
+        "| trained: return stochastic, deterministic; formation (stochastic) | formation ratio |"
+    )
     print("|---:|---|---|---:|")
     for seed in (int(s) for s in args.seeds.split(",")):
         env = samarl.make_env("4v2-calm", num_envs=check["num_envs"], seed=0, autoreset=True)
@@ -71,8 +90,16 @@ def main() -> None:
         s0, d0, f0 = _evaluate(eval_env, untrained, episodes, eval_seed)
         algo = make_algorithm(args.algo, env.spec, trained_set, seed=seed)
         with tempfile.TemporaryDirectory() as run_dir:
-            cfg = TrainerConfig(total_env_steps=check["steps"], num_envs=env.num_envs, warmup_steps=check["warmup"],
-                                eval_interval=0, checkpoint_interval=0, seed=seed, run_dir=run_dir, progress=False)
+            cfg = TrainerConfig(
+                total_env_steps=check["steps"],
+                num_envs=env.num_envs,
+                warmup_steps=check["warmup"],
+                eval_interval=0,
+                checkpoint_interval=0,
+                seed=seed,
+                run_dir=run_dir,
+                progress=False,
+            )
             trainer = Trainer(cfg, algo, env)
             trainer.train()
             trainer.close()

@@ -30,9 +30,25 @@ def process_running():
 # ------------------------------------------------------------------ device placement
 PACKAGE = Path(samarl.__file__).parent
 FACTORIES = {
-    torch.zeros, torch.ones, torch.empty, torch.full, torch.arange, torch.linspace, torch.logspace, torch.eye,
-    torch.tensor, torch.as_tensor, torch.from_numpy, torch.rand, torch.randn, torch.randint, torch.randperm,
-    torch.normal, torch.empty_strided, torch.tril_indices, torch.triu_indices,
+    torch.zeros,
+    torch.ones,
+    torch.empty,
+    torch.full,
+    torch.arange,
+    torch.linspace,
+    torch.logspace,
+    torch.eye,
+    torch.tensor,
+    torch.as_tensor,
+    torch.from_numpy,
+    torch.rand,
+    torch.randn,
+    torch.randint,
+    torch.randperm,
+    torch.normal,
+    torch.empty_strided,
+    torch.tril_indices,
+    torch.triu_indices,
 }
 
 

@@ -31,7 +31,9 @@ if __name__ == "__main__":
 def kill_parent_and_wait(running, tmp_path, method: str, watch: bool, wait_s: float) -> tuple[int, bool]:
     script = tmp_path / "parent.py"
     script.write_text(SCRIPT)
-    proc = subprocess.Popen([sys.executable, str(script), method, "1" if watch else "0"], stdout=subprocess.PIPE, text=True)
+    proc = subprocess.Popen(
+        [sys.executable, str(script), method, "1" if watch else "0"], stdout=subprocess.PIPE, text=True
+    )
     try:
         pid = int(proc.stdout.readline())
         assert running(pid)
@@ -60,4 +62,3 @@ def test_without_it_the_child_outlives_the_parent(process_running, tmp_path):
     finally:
         if alive:
             os.kill(pid, signal.SIGKILL)
-

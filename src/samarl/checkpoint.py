@@ -55,8 +55,10 @@ def to_plain(value: Any, where: str = "checkpoint") -> Any:
     if isinstance(value, (list, tuple)):
         items = [to_plain(v, f"{where}[{i}]") for i, v in enumerate(value)]
         return items if isinstance(value, list) else tuple(items)
-    raise TypeError(f"{where} is a {type(value).__name__}, which a checkpoint cannot hold as data; "
-                    "give its owner a state_dict of tensors and plain values")
+    raise TypeError(
+        f"{where} is a {type(value).__name__}, which a checkpoint cannot hold as data; "
+        "give its owner a state_dict of tensors and plain values"
+    )
 
 
 def from_plain(value: Any) -> Any:
@@ -88,8 +90,10 @@ def load(path: str | os.PathLike, *, mmap: bool = False) -> dict[str, Any]:
     if not path.exists():
         raise CheckpointError(f"{path}: no such checkpoint")
     if path.stat().st_size == 0:
-        raise CheckpointError(f"{path} is empty (a save was cut off before it wrote anything); "
-                              "delete it and train again, or restore it from a copy")
+        raise CheckpointError(
+            f"{path} is empty (a save was cut off before it wrote anything); "
+            "delete it and train again, or restore it from a copy"
+        )
     mmap = mmap and zipfile.is_zipfile(path)  # PyTorch maps only its zip format; read anything else whole
     try:
         payload = torch.load(path, map_location="cpu", weights_only=True, mmap=mmap)
@@ -100,9 +104,12 @@ def load(path: str | os.PathLike, *, mmap: bool = False) -> dict[str, Any]:
             raise CheckpointError(
                 f"{path} holds code to run on load ({code.group(1)}), not only tensors and data: refused. A samarl "
                 "checkpoint never does; if the file comes from an older samarl, train again, or load it yourself with "
-                "torch.load(..., weights_only=False) only if you trust where it came from") from None
-        raise CheckpointError(f"{path} is damaged or truncated (not a readable checkpoint: {_reason(exc)}); delete it "
-                              "and train again, or restore it from a copy") from None
+                "torch.load(..., weights_only=False) only if you trust where it came from"
+            ) from None
+        raise CheckpointError(
+            f"{path} is damaged or truncated (not a readable checkpoint: {_reason(exc)}); delete it "
+            "and train again, or restore it from a copy"
+        ) from None
     if not isinstance(payload, dict):
         raise CheckpointError(f"{path} holds a {type(payload).__name__}, not a samarl checkpoint")
     return from_plain(payload)
@@ -118,8 +125,11 @@ def _reason(exc: Exception) -> str:
     line = line.removeprefix("WeightsUnpickler error:").strip()
     if line.startswith("PytorchStreamReader"):
         line = line.split(". ")[0]
-    line = f"{type(exc).__name__}: {line}" if line and not isinstance(exc, (RuntimeError, pickle.UnpicklingError)) \
+    line = (
+        f"{type(exc).__name__}: {line}"
+        if line and not isinstance(exc, (RuntimeError, pickle.UnpicklingError))
         else line or type(exc).__name__
+    )
     return line if len(line) <= 160 else line[:157] + "..."
 
 

@@ -31,13 +31,22 @@ def _count(text: str) -> int:
 
 def _add_common(p: argparse.ArgumentParser) -> None:
     p.add_argument("--preset", default="4v2-calm", help="scenario preset (see `samarl scenarios`)")
-    p.add_argument("--set", dest="overrides", action="append", metavar="KEY=VALUE",
-                   help="override a configuration field, e.g. --set reward.w_track=2.0 (repeatable)")
+    p.add_argument(
+        "--set",
+        dest="overrides",
+        action="append",
+        metavar="KEY=VALUE",
+        help="override a configuration field, e.g. --set reward.w_track=2.0 (repeatable)",
+    )
     p.add_argument("--device", default="cpu")
     p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--threads", type=_count, default=1,
-                   help="torch CPU threads (default 1: the batched kernels are small, and on a busy "
-                        "machine more threads mostly wait for each other; see docs/performance.md)")
+    p.add_argument(
+        "--threads",
+        type=_count,
+        default=1,
+        help="torch CPU threads (default 1: the batched kernels are small, and on a busy "
+        "machine more threads mostly wait for each other; see docs/performance.md)",
+    )
 
 
 def cmd_scenarios(args: argparse.Namespace) -> int:
@@ -48,9 +57,11 @@ def cmd_scenarios(args: argparse.Namespace) -> int:
     print("-" * len(header))
     for name in preset_names():
         c = load_config(name)
-        print(f"{name:<18}{c.episode.n_auvs:>5}{c.episode.n_targets:>8}{c.n_clusters:>9}{c.world.arena.size_m:>9.0f}"
-              f"{c.world.currents.max_speed_m_s:>12.2f}{c.world.currents.vortex_count:>9}"
-              f"{c.perception.active.noise_scale:>11.1f}x{c.network.kind:>9}")
+        print(
+            f"{name:<18}{c.episode.n_auvs:>5}{c.episode.n_targets:>8}{c.n_clusters:>9}{c.world.arena.size_m:>9.0f}"
+            f"{c.world.currents.max_speed_m_s:>12.2f}{c.world.currents.vortex_count:>9}"
+            f"{c.perception.active.noise_scale:>11.1f}x{c.network.kind:>9}"
+        )
     print("\nA bare scale ('4v2') means '<scale>-calm'. Override any field with --set section.field=value.")
     return 0
 
@@ -79,7 +90,9 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
     from samarl.env.factory import make_env
     from samarl.experiments.evaluate import run_episodes
 
-    env = make_env(args.preset, num_envs=args.episodes, device=args.device, seed=args.seed, overrides=_overrides(args.overrides))
+    env = make_env(
+        args.preset, num_envs=args.episodes, device=args.device, seed=args.seed, overrides=_overrides(args.overrides)
+    )
     metrics, _ = run_episodes(env, _policy(args.policy, env), seed=args.seed)
     _print_summary(f"{args.policy} policy on {env.cfg.name}, {args.episodes} episodes, seed {args.seed}:", metrics)
     if args.json:
@@ -94,9 +107,17 @@ def cmd_demo(args: argparse.Namespace) -> int:
     if args.steps < args.num_envs:
         raise ConfigError(f"--steps {args.steps} is less than one batched step of --num-envs {args.num_envs}")
     seeds = tuple(range(args.seed, args.seed + args.seeds))
-    result = run_demo(args.out, preset=args.preset, steps=args.steps, seeds=seeds, num_envs=args.num_envs,
-                      episodes=args.episodes, scenario_overrides=_overrides(args.overrides), workers=args.workers,
-                      progress=not args.no_progress)
+    result = run_demo(
+        args.out,
+        preset=args.preset,
+        steps=args.steps,
+        seeds=seeds,
+        num_envs=args.num_envs,
+        episodes=args.episodes,
+        scenario_overrides=_overrides(args.overrides),
+        workers=args.workers,
+        progress=not args.no_progress,
+    )
     print(f"\nfinal evaluation, {args.episodes} episodes per policy (mean [95 % interval] over episodes):")
     print(result["table"])
     print("\nwritten:")
@@ -115,21 +136,32 @@ def cmd_train(args: argparse.Namespace) -> int:
     recorded = _resumed_run(args)
     algo = args.algo or recorded.get("algorithm")
     if algo is None:
-        raise ConfigError(f"--algo is required (one of: {', '.join(ALGORITHMS)}), except with --resume "
-                          "--run-dir DIR of a run that has one")
+        raise ConfigError(
+            f"--algo is required (one of: {', '.join(ALGORITHMS)}), except with --resume "
+            "--run-dir DIR of a run that has one"
+        )
     preset = args.preset or recorded.get("preset") or "4v2-calm"
     seed = args.seed if args.seed is not None else int(recorded.get("trainer", {}).get("seed", 0))
     run_dir = args.run_dir or f"runs/{algo}-{preset}-s{seed}"
     if args.resume and not os.path.exists(os.path.join(run_dir, "checkpoint.pt")):
         print(f"samarl: no checkpoint in {run_dir} to resume from: starting a new run there", file=sys.stderr)
     if recorded and seed != int(recorded["trainer"]["seed"]):
-        raise ConfigError(f"cannot resume {run_dir}: seed (--seed): the run has {recorded['trainer']['seed']}, "
-                          f"given {seed}")
+        raise ConfigError(
+            f"cannot resume {run_dir}: seed (--seed): the run has {recorded['trainer']['seed']}, given {seed}"
+        )
     summary = train(
-        algo, preset, seed=seed, run_dir=run_dir,
-        total_env_steps=args.steps, num_envs=args.num_envs, eval_episodes=args.eval_episodes,
-        scenario_overrides=_overrides(args.overrides), algo_overrides=_overrides(args.algo_overrides),
-        trainer_overrides=trainer_overrides, device=args.device, resume=args.resume,
+        algo,
+        preset,
+        seed=seed,
+        run_dir=run_dir,
+        total_env_steps=args.steps,
+        num_envs=args.num_envs,
+        eval_episodes=args.eval_episodes,
+        scenario_overrides=_overrides(args.overrides),
+        algo_overrides=_overrides(args.algo_overrides),
+        trainer_overrides=trainer_overrides,
+        device=args.device,
+        resume=args.resume,
     )
     print(json.dumps(summary, indent=2, default=float))
     return 0
@@ -140,8 +172,12 @@ def _resumed_run(args: argparse.Namespace) -> dict:
     in for the options not given), or {} for a new run."""
     from samarl.experiments.files import RUN_JSON, read_run_json
 
-    if not (args.resume and args.run_dir and os.path.exists(os.path.join(args.run_dir, "checkpoint.pt"))
-            and os.path.exists(os.path.join(args.run_dir, RUN_JSON))):
+    if not (
+        args.resume
+        and args.run_dir
+        and os.path.exists(os.path.join(args.run_dir, "checkpoint.pt"))
+        and os.path.exists(os.path.join(args.run_dir, RUN_JSON))
+    ):
         return {}  # a new run, or a damaged one whose missing run.json train() names
     return read_run_json(args.run_dir)
 
@@ -166,16 +202,23 @@ def cmd_eval(args: argparse.Namespace) -> int:
     from samarl.experiments.runs import read_scenario, training_seed
 
     if args.episodes < final_eval.DEFAULT_EPISODES:
-        print(f"samarl eval: {args.episodes} episodes; the headline metric asks for at least "
-              f"{final_eval.DEFAULT_EPISODES} (SPEC §10)", file=sys.stderr)
+        print(
+            f"samarl eval: {args.episodes} episodes; the headline metric asks for at least "
+            f"{final_eval.DEFAULT_EPISODES} (SPEC §10)",
+            file=sys.stderr,
+        )
     options = {"episodes": args.episodes, "trajectories": not args.no_trajectories, "device": args.device}
     if args.policy == "checkpoint":
         if args.run is None:
-            raise ConfigError("samarl eval needs RUN, a run directory with checkpoint.pt "
-                              "(or --policy scripted|random with --preset and --out)")
+            raise ConfigError(
+                "samarl eval needs RUN, a run directory with checkpoint.pt "
+                "(or --policy scripted|random with --preset and --out)"
+            )
         if args.preset or args.overrides or args.out:
-            raise ConfigError("--preset, --set and --out are for --policy scripted|random: a trained policy is "
-                              "evaluated on its run's scenario.json and written into RUN")
+            raise ConfigError(
+                "--preset, --set and --out are for --policy scripted|random: a trained policy is "
+                "evaluated on its run's scenario.json and written into RUN"
+            )
         record = final_eval.evaluate_run(args.run, seed=args.seed, **options)
         out = args.run
     else:
@@ -183,19 +226,29 @@ def cmd_eval(args: argparse.Namespace) -> int:
             raise ConfigError(f"--policy {args.policy} writes a directory of its own: give --out DIR")
         if args.run is not None:
             if args.preset or args.overrides:
-                raise ConfigError("with RUN the baseline runs on the run's scenario.json; --preset and --set "
-                                  "are for a baseline without RUN")
+                raise ConfigError(
+                    "with RUN the baseline runs on the run's scenario.json; --preset and --set "
+                    "are for a baseline without RUN"
+                )
             cfg, seed = read_scenario(args.run), final_eval.final_eval_seed(training_seed(args.run))
         else:
-            cfg, seed = resolve_config(args.preset or "4v2-calm", _overrides(args.overrides)), final_eval.FINAL_EVAL_SEED_OFFSET
-        record = final_eval.evaluate_baseline(args.policy, args.out, cfg, seed=seed if args.seed is None else args.seed,
-                                              **options)
+            cfg, seed = (
+                resolve_config(args.preset or "4v2-calm", _overrides(args.overrides)),
+                final_eval.FINAL_EVAL_SEED_OFFSET,
+            )
+        record = final_eval.evaluate_baseline(
+            args.policy, args.out, cfg, seed=seed if args.seed is None else args.seed, **options
+        )
         out = args.out
-    _print_summary(f"{record['policy']} policy on {record['scenario']}, {record['episodes']} episodes, seed "
-                   f"{record['seed']}, checkpoint at {record['checkpoint_env_steps']} env steps:",
-                   final_eval.metric_arrays(record))
-    print(f"written to {os.path.join(out, 'eval_final.json')}"
-          + (f" and {os.path.join(out, 'trajectories.npz')}" if record["trajectories"] else ""))
+    _print_summary(
+        f"{record['policy']} policy on {record['scenario']}, {record['episodes']} episodes, seed "
+        f"{record['seed']}, checkpoint at {record['checkpoint_env_steps']} env steps:",
+        final_eval.metric_arrays(record),
+    )
+    print(
+        f"written to {os.path.join(out, 'eval_final.json')}"
+        + (f" and {os.path.join(out, 'trajectories.npz')}" if record["trajectories"] else "")
+    )
     return 0
 
 
@@ -204,8 +257,10 @@ def cmd_export(args: argparse.Namespace) -> int:
 
     out = export_policy(args.run, args.out)
     size = (out / "checkpoint.pt").stat().st_size
-    print(f"policy of {args.run} written to {out} (checkpoint.pt {size / 1024:.0f} KiB, loads weights-only); "
-          f"`samarl eval {out}` evaluates it")
+    print(
+        f"policy of {args.run} written to {out} (checkpoint.pt {size / 1024:.0f} KiB, loads weights-only); "
+        f"`samarl eval {out}` evaluates it"
+    )
     return 0
 
 
@@ -225,12 +280,22 @@ def cmd_sweep(args: argparse.Namespace) -> int:
         algos=None if args.algos is None else parse_list(args.algos),
         presets=None if args.presets is None else parse_list(args.presets),
         seeds=None if args.seeds is None else parse_seeds(args.seeds),
-        steps=args.steps, num_envs=args.num_envs, eval_episodes=args.eval_episodes,
-        scenario_set=_overrides(args.overrides), algo_set=_overrides(args.algo_overrides),
+        steps=args.steps,
+        num_envs=args.num_envs,
+        eval_episodes=args.eval_episodes,
+        scenario_set=_overrides(args.overrides),
+        algo_set=_overrides(args.algo_overrides),
         trainer_set=_overrides(args.trainer_overrides),
     )
-    result = sweep(grid, args.out, backend=args.backend, workers=args.workers, address=args.address,
-                   device=args.device, progress=not args.no_progress)
+    result = sweep(
+        grid,
+        args.out,
+        backend=args.backend,
+        workers=args.workers,
+        address=args.address,
+        device=args.device,
+        progress=not args.no_progress,
+    )
     return 1 if result.failed else 0
 
 
@@ -249,8 +314,11 @@ def cmd_robustness(args: argparse.Namespace) -> int:
 
 def _add_pipeline_commands(sub: "argparse._SubParsersAction[argparse.ArgumentParser]") -> None:
     """eval, view and sweep (docs/pipeline.md)."""
-    p = sub.add_parser("export", help="write a run's trained policy alone (networks and normalisers, kilobytes, "
-                                      "weights-only) as a run directory of its own")
+    p = sub.add_parser(
+        "export",
+        help="write a run's trained policy alone (networks and normalisers, kilobytes, "
+        "weights-only) as a run directory of its own",
+    )
     p.add_argument("run", metavar="RUN", help="run directory with checkpoint.pt")
     p.add_argument("--out", required=True, help="directory to write (run.json, scenario.json, checkpoint.pt)")
     p.set_defaults(func=cmd_export)
@@ -259,11 +327,20 @@ def _add_pipeline_commands(sub: "argparse._SubParsersAction[argparse.ArgumentPar
     p.add_argument("--episodes", type=_count, default=20, help="evaluation episodes (default 20, SPEC §10's minimum)")
     p.add_argument("--seed", type=int, help="evaluation seed (default 2000000 + the run's training seed)")
     p.add_argument("--no-trajectories", action="store_true", help="do not write trajectories.npz")
-    p.add_argument("--policy", choices=("checkpoint", "scripted", "random"), default="checkpoint",
-                   help="checkpoint: RUN's trained policy; scripted or random: a baseline written to --out")
+    p.add_argument(
+        "--policy",
+        choices=("checkpoint", "scripted", "random"),
+        default="checkpoint",
+        help="checkpoint: RUN's trained policy; scripted or random: a baseline written to --out",
+    )
     p.add_argument("--preset", help="scenario of a baseline without RUN (default 4v2-calm)")
-    p.add_argument("--set", dest="overrides", action="append", metavar="KEY=VALUE",
-                   help="override a scenario field of a baseline without RUN (repeatable)")
+    p.add_argument(
+        "--set",
+        dest="overrides",
+        action="append",
+        metavar="KEY=VALUE",
+        help="override a scenario field of a baseline without RUN (repeatable)",
+    )
     p.add_argument("--out", help="directory a baseline's evaluation is written to")
     p.add_argument("--device", default="cpu")
     p.add_argument("--threads", type=_count, default=1, help="torch CPU threads")
@@ -275,11 +352,18 @@ def _add_pipeline_commands(sub: "argparse._SubParsersAction[argparse.ArgumentPar
     p.add_argument("--device", default="cpu")
     p.add_argument("--threads", type=_count, default=1, help="torch CPU threads")
     p.set_defaults(func=cmd_view)
-    p = sub.add_parser("robustness", help="trained runs and the scripted controller under packet loss, dying "
-                                          "AUVs, stronger currents, a weaker sonar and the ideal network (resumable)")
+    p = sub.add_parser(
+        "robustness",
+        help="trained runs and the scripted controller under packet loss, dying "
+        "AUVs, stronger currents, a weaker sonar and the ideal network (resumable)",
+    )
     p.add_argument("runs", metavar="RUN", nargs="+", help="trained run directories (one per algorithm and seed)")
-    p.add_argument("--out", default="docs/results", help="output folder: robustness.md, robustness.json and "
-                   "robustness/, one file per evaluation (default docs/results)")
+    p.add_argument(
+        "--out",
+        default="docs/results",
+        help="output folder: robustness.md, robustness.json and "
+        "robustness/, one file per evaluation (default docs/results)",
+    )
     p.add_argument("--episodes", type=_count, default=20, help="unseen worlds per seed and condition (default 20)")
     p.add_argument("--workers", type=_count, default=1, help="evaluations at once (processes)")
     p.set_defaults(func=cmd_robustness)
@@ -294,14 +378,33 @@ def _add_pipeline_commands(sub: "argparse._SubParsersAction[argparse.ArgumentPar
     p.add_argument("--steps", type=int, help="environment steps of each run (default 100000)")
     p.add_argument("--num-envs", type=int, help="training environments per run (default: each algorithm's, as train)")
     p.add_argument("--eval-episodes", type=int, help="episodes of every evaluation (default 20)")
-    p.add_argument("--set", dest="overrides", action="append", metavar="KEY=VALUE",
-                   help="override a scenario field of every run (repeatable)")
-    p.add_argument("--algo-set", dest="algo_overrides", action="append", metavar="KEY=VALUE",
-                   help="override a hyperparameter of every algorithm (repeatable)")
-    p.add_argument("--trainer-set", dest="trainer_overrides", action="append", metavar="KEY=VALUE",
-                   help="override a trainer setting of every run (repeatable)")
-    p.add_argument("--backend", choices=("local", "ray"), default="local",
-                   help="local: worker processes on this machine; ray: Ray tasks (pip install 'samarl[ray]')")
+    p.add_argument(
+        "--set",
+        dest="overrides",
+        action="append",
+        metavar="KEY=VALUE",
+        help="override a scenario field of every run (repeatable)",
+    )
+    p.add_argument(
+        "--algo-set",
+        dest="algo_overrides",
+        action="append",
+        metavar="KEY=VALUE",
+        help="override a hyperparameter of every algorithm (repeatable)",
+    )
+    p.add_argument(
+        "--trainer-set",
+        dest="trainer_overrides",
+        action="append",
+        metavar="KEY=VALUE",
+        help="override a trainer setting of every run (repeatable)",
+    )
+    p.add_argument(
+        "--backend",
+        choices=("local", "ray"),
+        default="local",
+        help="local: worker processes on this machine; ray: Ray tasks (pip install 'samarl[ray]')",
+    )
     p.add_argument("--workers", type=int, help="CPUs to keep busy (default: every core this process may use)")
     p.add_argument("--address", help="Ray cluster address (ray backend; default: a local Ray instance)")
     p.add_argument("--device", default="cpu")
@@ -317,8 +420,11 @@ def build_parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     p = sub.add_parser("scenarios", help="list the scenario presets with their key numbers")
     p.set_defaults(func=cmd_scenarios)
-    p = sub.add_parser("demo", help="the main job: train SA-MARL for a few minutes, compare it with the scripted "
-                                    "controller and a random policy, write figures and 3-D replays")
+    p = sub.add_parser(
+        "demo",
+        help="the main job: train SA-MARL for a few minutes, compare it with the scripted "
+        "controller and a random policy, write figures and 3-D replays",
+    )
     _add_common(p)
     p.add_argument("--steps", type=_count, default=DEMO_STEPS, help="environment steps per seed")
     p.add_argument("--seeds", type=_count, default=2, help="training seeds, SEED to SEED+SEEDS-1, one process each")
@@ -341,16 +447,30 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(preset=None, seed=None)
     p.add_argument("--algo", metavar="ALGO", help=f"one of: {', '.join(ALGORITHMS)} (required for a new run)")
     p.add_argument("--steps", type=_count, default=100_000, help="environment steps (transitions summed over envs)")
-    p.add_argument("--num-envs", type=_count, default=None,
-                   help="worlds stepped together (default: the algorithm's, 256 for samarl and mappo, 16 for the "
-                        "off-policy algorithms)")
+    p.add_argument(
+        "--num-envs",
+        type=_count,
+        default=None,
+        help="worlds stepped together (default: the algorithm's, 256 for samarl and mappo, 16 for the "
+        "off-policy algorithms)",
+    )
     p.add_argument("--eval-episodes", type=_count, default=None, help="episodes per evaluation (default 20)")
     p.add_argument("--run-dir", help="run directory (default runs/ALGO-PRESET-sSEED)")
     p.add_argument("--resume", action="store_true", help="continue from the run directory's last checkpoint")
-    p.add_argument("--algo-set", dest="algo_overrides", action="append", metavar="KEY=VALUE",
-                   help="override an algorithm hyperparameter, e.g. --algo-set batch_size=256")
-    p.add_argument("--trainer-set", dest="trainer_overrides", action="append", metavar="KEY=VALUE",
-                   help="override a trainer setting, e.g. --trainer-set warmup_steps=2000")
+    p.add_argument(
+        "--algo-set",
+        dest="algo_overrides",
+        action="append",
+        metavar="KEY=VALUE",
+        help="override an algorithm hyperparameter, e.g. --algo-set batch_size=256",
+    )
+    p.add_argument(
+        "--trainer-set",
+        dest="trainer_overrides",
+        action="append",
+        metavar="KEY=VALUE",
+        help="override a trainer setting, e.g. --trainer-set warmup_steps=2000",
+    )
     p.set_defaults(func=cmd_train)
     _add_pipeline_commands(sub)
     p = sub.add_parser("report", help="figures and results tables of a sweep directory DIR/ALGO/PRESET/seedS/")

@@ -34,24 +34,23 @@ class TensorState:
         return self
 
     def clone(self: T) -> T:
-        kwargs = {
-            name: (v.clone() if isinstance(v, (torch.Tensor, TensorState)) else v)
-            for name, v in self._fields()
-        }
+        kwargs = {name: (v.clone() if isinstance(v, (torch.Tensor, TensorState)) else v) for name, v in self._fields()}
         return type(self)(**kwargs)
 
     def to(self: T, device: torch.device | str) -> T:
         kwargs = {
-            name: (v.to(device) if isinstance(v, (torch.Tensor, TensorState)) else v)
-            for name, v in self._fields()
+            name: (v.to(device) if isinstance(v, (torch.Tensor, TensorState)) else v) for name, v in self._fields()
         }
         return type(self)(**kwargs)
 
     def as_dict(self) -> dict[str, Any]:
         """The tensor fields as a dict, nested states as nested dicts: a checkpoint's form, with no
         class names. Other fields (a configuration, a size) are the owner's settings, not state."""
-        return {name: (v.as_dict() if isinstance(v, TensorState) else v.clone())
-                for name, v in self._fields() if isinstance(v, (torch.Tensor, TensorState))}
+        return {
+            name: (v.as_dict() if isinstance(v, TensorState) else v.clone())
+            for name, v in self._fields()
+            if isinstance(v, (torch.Tensor, TensorState))
+        }
 
     def from_dict(self: T, data: dict[str, Any]) -> T:
         """A state of this one's type, nested types included, holding the tensors of `data` (from
@@ -59,8 +58,12 @@ class TensorState:
         names = sorted(name for name, v in self._fields() if isinstance(v, (torch.Tensor, TensorState)))
         if sorted(data) != names:
             raise ValueError(f"a saved {type(self).__name__} has fields {sorted(data)}, expected {names}")
-        return type(self)(**{name: (v.from_dict(data[name]) if isinstance(v, TensorState) else data.get(name, v))
-                             for name, v in self._fields()})
+        return type(self)(
+            **{
+                name: (v.from_dict(data[name]) if isinstance(v, TensorState) else data.get(name, v))
+                for name, v in self._fields()
+            }
+        )
 
     def select(self: T, index: torch.Tensor) -> T:
         """A new state holding only the rows `index` of the batch."""

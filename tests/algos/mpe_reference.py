@@ -30,10 +30,14 @@ def episode(module: Any) -> dict[str, Any]:
     while env.agents:
         actions = {a: rng.random(5).astype(np.float32) for a in env.agents}
         obs, rew, term, trunc, _ = env.step(actions)
-        steps.append({
-            "obs": [obs[a].tolist() for a in names], "reward": [float(rew[a]) for a in names],
-            "terminated": [bool(term[a]) for a in names], "truncated": [bool(trunc[a]) for a in names],
-        })
+        steps.append(
+            {
+                "obs": [obs[a].tolist() for a in names],
+                "reward": [float(rew[a]) for a in names],
+                "terminated": [bool(term[a]) for a in names],
+                "truncated": [bool(trunc[a]) for a in names],
+            }
+        )
     return {"steps": steps, "state": env.state().tolist()}
 
 

@@ -27,8 +27,17 @@ def test_training_makes_every_tensor_on_a_named_device(name, tmp_path, deviceles
     evaluate = tracking_evaluator(samarl.make_env("4v2-calm", num_envs=2, seed=9, overrides=scenario), seed=9)
     algo = make_algorithm(name, env.spec, OVERRIDES.get(name, SMALL_REPLAY), seed=0)
     on_policy = not isinstance(algo, OffPolicyAlgorithm)
-    cfg = TrainerConfig(total_env_steps=160, num_envs=2, warmup_steps=0 if on_policy else 40, eval_interval=80,
-                        eval_episodes=2, checkpoint_interval=80, log_interval=40, run_dir=str(tmp_path), progress=False)
+    cfg = TrainerConfig(
+        total_env_steps=160,
+        num_envs=2,
+        warmup_steps=0 if on_policy else 40,
+        eval_interval=80,
+        eval_episodes=2,
+        checkpoint_interval=80,
+        log_interval=40,
+        run_dir=str(tmp_path),
+        progress=False,
+    )
     trainer = Trainer(cfg, algo, env, evaluate)
     with deviceless_tensors() as mode:
         summary = trainer.train()

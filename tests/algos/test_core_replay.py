@@ -26,16 +26,27 @@ def _fill(buffer, env, steps, seed=0):
 def test_rows_hold_the_transition_fields_with_their_shapes():
     env = SyntheticEnv(SPEC, num_envs=2)
     buf = ReplayBuffer(SPEC, capacity=10)
-    (before, actions, after), = _fill(buf, env, 1)
+    ((before, actions, after),) = _fill(buf, env, 1)
     assert len(buf) == 2
     batch = buf.gather(torch.tensor([0, 1]))
     assert torch.equal(batch.obs, before.obs) and torch.equal(batch.actions, actions)
     assert torch.equal(batch.reward_scene, after.reward_scene) and torch.equal(batch.scene, before.scene)
     assert torch.equal(batch.topology, before.topology) and torch.equal(batch.reception, before.reception)
-    shapes = {name: tuple(getattr(batch, name).shape) for name in ("obs", "state", "actions", "reward", "scene",
-                                                                    "next_obs", "terminated", "topology", "reception")}
-    assert shapes == {"obs": (2, 3, 4), "state": (2, 5), "actions": (2, 3, 2), "reward": (2, 3), "scene": (2, 3),
-                      "next_obs": (2, 3, 4), "terminated": (2,), "topology": (2, 3, 3), "reception": (2, 3)}
+    shapes = {
+        name: tuple(getattr(batch, name).shape)
+        for name in ("obs", "state", "actions", "reward", "scene", "next_obs", "terminated", "topology", "reception")
+    }
+    assert shapes == {
+        "obs": (2, 3, 4),
+        "state": (2, 5),
+        "actions": (2, 3, 2),
+        "reward": (2, 3),
+        "scene": (2, 3),
+        "next_obs": (2, 3, 4),
+        "terminated": (2,),
+        "topology": (2, 3, 3),
+        "reception": (2, 3),
+    }
     assert batch.scene.dtype == torch.long and batch.topology.dtype == torch.bool
 
 
@@ -110,7 +121,9 @@ def test_sampling_an_empty_buffer_fails_clearly():
         ReplayBuffer(SPEC, capacity=4).sample(2, torch.Generator())
 
 
-@pytest.mark.parametrize("n_step, capacity", [(1, 37), (3, 37), (1, 400)], ids=["1-step wrapped", "3-step wrapped", "1-step filling"])
+@pytest.mark.parametrize(
+    "n_step, capacity", [(1, 37), (3, 37), (1, 400)], ids=["1-step wrapped", "3-step wrapped", "1-step filling"]
+)
 def test_a_checkpoint_rebuilds_next_fields_from_later_rows_exactly_and_is_smaller(n_step, capacity):
     import samarl
     from samarl.algos.registry import make_algorithm

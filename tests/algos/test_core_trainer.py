@@ -36,9 +36,19 @@ def build_parts(kind="synthetic", algo_name="matd3"):
 
 def build_run(run_dir, total, kind="synthetic", checkpoint_interval=40):
     algo, env, evaluate = build_parts(kind)
-    cfg = TrainerConfig(total_env_steps=total, num_envs=2, warmup_steps=20, updates_per_step=1.0,
-                        eval_interval=40, eval_episodes=2, checkpoint_interval=checkpoint_interval,
-                        log_interval=20, seed=5, run_dir=str(run_dir), progress=False)
+    cfg = TrainerConfig(
+        total_env_steps=total,
+        num_envs=2,
+        warmup_steps=20,
+        updates_per_step=1.0,
+        eval_interval=40,
+        eval_episodes=2,
+        checkpoint_interval=checkpoint_interval,
+        log_interval=20,
+        seed=5,
+        run_dir=str(run_dir),
+        progress=False,
+    )
     return Trainer(cfg, algo, env, evaluate, metadata={"env": kind})
 
 
@@ -48,7 +58,8 @@ def read_jsonl(path):
 
 def same_parameters(a, b):
     return all(torch.equal(p, q) for p, q in zip(a.actor.parameters(), b.actor.parameters())) and all(
-        torch.equal(p, q) for p, q in zip(a.critic.parameters(), b.critic.parameters()))
+        torch.equal(p, q) for p, q in zip(a.critic.parameters(), b.critic.parameters())
+    )
 
 
 class Recorder:
@@ -69,8 +80,15 @@ class Recorder:
 def test_episode_return_is_the_sum_over_steps_of_the_mean_over_agents(tmp_path):
     algo, env, _ = build_parts()
     rec = Recorder(env)
-    cfg = TrainerConfig(total_env_steps=60, num_envs=2, warmup_steps=60, eval_interval=0, checkpoint_interval=0,
-                        run_dir=str(tmp_path), progress=False)
+    cfg = TrainerConfig(
+        total_env_steps=60,
+        num_envs=2,
+        warmup_steps=60,
+        eval_interval=0,
+        checkpoint_interval=0,
+        run_dir=str(tmp_path),
+        progress=False,
+    )
     Trainer(cfg, algo, rec).train()
     expected, running = [], torch.zeros(2, dtype=torch.float64)
     scene = torch.zeros(2, dtype=torch.float64)
@@ -91,8 +109,16 @@ def test_warmup_acts_at_random_and_updates_follow_the_update_to_data_ratio(tmp_p
     calls = []
     original_act = algo.act
     algo.act = lambda *a, **k: calls.append(1) or original_act(*a, **k)
-    cfg = TrainerConfig(total_env_steps=100, num_envs=2, warmup_steps=40, updates_per_step=0.5, eval_interval=0,
-                        checkpoint_interval=0, run_dir=str(tmp_path), progress=False)
+    cfg = TrainerConfig(
+        total_env_steps=100,
+        num_envs=2,
+        warmup_steps=40,
+        updates_per_step=0.5,
+        eval_interval=0,
+        checkpoint_interval=0,
+        run_dir=str(tmp_path),
+        progress=False,
+    )
     trainer = Trainer(cfg, algo, env)
     out = trainer.train()
     assert len(calls) == 30  # steps 40..98 act through the policy, steps 0..38 are uniform
@@ -128,7 +154,9 @@ def test_resume_continues_exactly_as_an_uninterrupted_run(tmp_path, kind):
     split = read_jsonl(tmp_path / "split" / "eval.jsonl")
     assert all(a["wall_s"] <= b["wall_s"] for a, b in zip(split, split[1:]))
     split_evals = [{k: v for k, v in e.items() if k != "wall_s"} for e in split if e["env_step"] != 60]
-    assert [{k: v for k, v in e.items() if k != "wall_s"} for e in read_jsonl(tmp_path / "full" / "eval.jsonl")] == split_evals
+    assert [
+        {k: v for k, v in e.items() if k != "wall_s"} for e in read_jsonl(tmp_path / "full" / "eval.jsonl")
+    ] == split_evals
     obs = full.current.obs
     assert torch.equal(full.algo.act(obs, None, deterministic=False), resumed.algo.act(obs, None, deterministic=False))
     assert torch.equal(full.generator.get_state(), resumed.generator.get_state())

@@ -50,7 +50,9 @@ def test_the_attention_switch_chooses_between_the_topology_and_the_global_view()
             algo.critic.switch.bias.fill_(bias)
             s = algo.critic.switch_weights(obs, actions, topology)
             assert torch.allclose(s, torch.full_like(s, 1.0 if view == "global" else 0.0))
-            changes[view] = (algo.critic(obs, actions, topology) - algo.critic(obs2, actions, topology))[:, 0].abs().max()
+            changes[view] = (
+                (algo.critic(obs, actions, topology) - algo.critic(obs2, actions, topology))[:, 0].abs().max()
+            )
     assert changes["local"] < 1e-6 and changes["global"] > 1e-4
 
 
@@ -124,7 +126,9 @@ def test_the_reward_is_reshaped_in_the_early_phase_and_is_the_environments_after
     stored = algo.buffer.gather(batch.index)
     phi, phi_next = algo.shaping.potential[batch.index], algo.shaping.next_potential[batch.index]
     not_terminal = (~stored.terminated).float()[:, None]
-    assert torch.allclose(batch.reward, stored.reward + lam * (algo.config.gamma * not_terminal * phi_next - phi), atol=1e-6)
+    assert torch.allclose(
+        batch.reward, stored.reward + lam * (algo.config.gamma * not_terminal * phi_next - phi), atol=1e-6
+    )
     assert not torch.allclose(batch.reward, stored.reward)
     record_steps(algo, 40, seed=1)  # past 200 steps
     assert algo.shaping.weight() == 0.0
@@ -160,7 +164,9 @@ def test_dsbm_save_then_load_gives_identical_actions_and_updates():
     clone = make_algorithm("dsbm", SPEC, SMALL_DSBM, seed=9)
     clone.load_state_dict(algo.state_dict())
     assert torch.equal(clone.act(result.obs, None, deterministic=True), algo.act(result.obs, None, deterministic=True))
-    assert torch.equal(clone.act(result.obs, None, deterministic=False), algo.act(result.obs, None, deterministic=False))
+    assert torch.equal(
+        clone.act(result.obs, None, deterministic=False), algo.act(result.obs, None, deterministic=False)
+    )
     assert clone.resampler.prioritised and torch.equal(clone.resampler.priority, algo.resampler.priority)
     assert clone.update() == algo.update()
 
@@ -172,5 +178,7 @@ def test_dsbm_beats_the_random_policy_on_simple_spread(tmp_path):
     pytest.importorskip("mpe2")
     from samarl.experiments.mpe_check import run_seed
 
-    result = run_seed("dsbm", 0, run_root=tmp_path, overrides={"batch_size": 256, "progress_window": 2500, "shaping_steps": 10_000})
+    result = run_seed(
+        "dsbm", 0, run_root=tmp_path, overrides={"batch_size": 256, "progress_window": 2500, "shaping_steps": 10_000}
+    )
     assert result["return_mean"] > result["random_return_mean"] + 3.0, result

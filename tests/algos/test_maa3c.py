@@ -80,9 +80,13 @@ def test_n_step_return_matches_a_hand_computed_example():
     critic = types.SimpleNamespace(forward_agents=lambda x: x.concatenated()[..., :1])
 
     values = torch.full((3, 1, 1), 9.0)  # V(x_0..x_2): they cancel out of an n-step return
-    rollout = {"reward": torch.tensor([1.0, 2.0, 3.0]).view(3, 1, 1), "next_obs": torch.zeros(3, 1, 1, 1),
-               "next_state": torch.tensor([9.0, 9.0, 4.0]).view(3, 1, 1),  # V(x_1), V(x_2), V(x_3) = 4
-               "terminated": torch.zeros(3, 1, dtype=torch.bool), "truncated": torch.zeros(3, 1, dtype=torch.bool)}
+    rollout = {
+        "reward": torch.tensor([1.0, 2.0, 3.0]).view(3, 1, 1),
+        "next_obs": torch.zeros(3, 1, 1, 1),
+        "next_state": torch.tensor([9.0, 9.0, 4.0]).view(3, 1, 1),  # V(x_1), V(x_2), V(x_3) = 4
+        "terminated": torch.zeros(3, 1, dtype=torch.bool),
+        "truncated": torch.zeros(3, 1, dtype=torch.bool),
+    }
     assert torch.allclose(n_step_returns(critic, rollout, values, cfg).flatten(), torch.tensor([8.146, 7.94, 6.6]))
     rollout["terminated"][1] = True
     assert torch.allclose(n_step_returns(critic, rollout, values, cfg).flatten(), torch.tensor([2.8, 2.0, 6.6]))
@@ -105,8 +109,15 @@ def test_save_then_load_gives_identical_actions(algo):
 def test_the_trainer_counts_worker_steps_toward_its_budget_and_logs_their_episodes(tmp_path):
     env = SyntheticEnv(SPEC, num_envs=2, seed=0)
     algo = MAA3C(SPEC, algorithm_config("maa3c", SMALL), seed=0)  # no factory: workers copy the trainer's env
-    cfg = TrainerConfig(total_env_steps=600, num_envs=2, eval_interval=300, checkpoint_interval=0,
-                        log_interval=100, run_dir=str(tmp_path), progress=False)
+    cfg = TrainerConfig(
+        total_env_steps=600,
+        num_envs=2,
+        eval_interval=300,
+        checkpoint_interval=0,
+        log_interval=100,
+        run_dir=str(tmp_path),
+        progress=False,
+    )
     evaluations = []
     trainer = Trainer(cfg, algo, env, evaluate=lambda a, n: evaluations.append(a.updates) or {"updates": a.updates})
     try:

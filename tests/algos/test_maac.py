@@ -56,7 +56,9 @@ def test_an_agent_that_hears_nobody_is_valued_from_its_own_observation_and_actio
     obs2 = obs.clone()
     obs2[:, 1:] = torch.randn(5, 2, 6)
     with torch.no_grad():
-        assert torch.allclose(algo.critic(obs, actions, alone)[:, 0], algo.critic(obs2, actions, alone)[:, 0], atol=1e-7)
+        assert torch.allclose(
+            algo.critic(obs, actions, alone)[:, 0], algo.critic(obs2, actions, alone)[:, 0], atol=1e-7
+        )
 
 
 def test_policy_gradient_reaches_each_agent_through_its_own_action_only():
@@ -84,7 +86,9 @@ def test_td_target_is_the_soft_backup_of_the_target_networks_cut_at_termination(
     with torch.no_grad():
         a_next, logp_next = algo.policy(algo.actor_target, batch.next_obs)
         q_next = algo.critic_target(batch.next_obs, a_next, batch.next_topology)
-    expected = batch.reward + algo.config.gamma * (~batch.terminated).float()[:, None] * (q_next - algo.config.alpha * logp_next)
+    expected = batch.reward + algo.config.gamma * (~batch.terminated).float()[:, None] * (
+        q_next - algo.config.alpha * logp_next
+    )
     assert torch.allclose(y, expected, atol=1e-6)
     assert torch.allclose(y[:4], batch.reward[:4])
 
@@ -104,7 +108,9 @@ def test_maac_save_then_load_gives_identical_actions_and_updates():
     clone = make_algorithm("maac", SPEC, SMALL_ATTENTION, seed=9)
     clone.load_state_dict(algo.state_dict())
     assert torch.equal(clone.act(result.obs, None, deterministic=True), algo.act(result.obs, None, deterministic=True))
-    assert torch.equal(clone.act(result.obs, None, deterministic=False), algo.act(result.obs, None, deterministic=False))
+    assert torch.equal(
+        clone.act(result.obs, None, deterministic=False), algo.act(result.obs, None, deterministic=False)
+    )
     assert clone.update() == algo.update()
 
 

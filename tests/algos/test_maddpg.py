@@ -64,7 +64,9 @@ def test_td_target_is_reward_plus_discounted_target_q_cut_at_termination():
     y = algo.td_target(batch)
     with torch.no_grad():
         a_next = torch.tanh(algo.actor_target.body(torch.cat([batch.next_obs, torch.eye(3).expand(32, 3, 3)], -1)))
-        x = torch.cat([batch.next_state[:, None].expand(32, 3, 10), joint_actions(a_next), torch.eye(3).expand(32, 3, 3)], -1)
+        x = torch.cat(
+            [batch.next_state[:, None].expand(32, 3, 10), joint_actions(a_next), torch.eye(3).expand(32, 3, 3)], -1
+        )
         q_next = algo.critic_target.forward_shared(x)[0, ..., 0]
     expected = batch.reward + algo.config.gamma * (~batch.terminated).float()[:, None] * q_next
     assert torch.allclose(y, expected, atol=1e-6)
@@ -98,7 +100,9 @@ def test_save_then_load_gives_identical_actions_and_updates():
     clone = make_algorithm("maddpg", SPEC, SMALL, seed=123)  # different init, overwritten by the load
     clone.load_state_dict(state)
     assert torch.equal(clone.act(result.obs, None, deterministic=True), algo.act(result.obs, None, deterministic=True))
-    assert torch.equal(clone.act(result.obs, None, deterministic=False), algo.act(result.obs, None, deterministic=False))
+    assert torch.equal(
+        clone.act(result.obs, None, deterministic=False), algo.act(result.obs, None, deterministic=False)
+    )
     assert clone.update() == algo.update()
     assert all(torch.equal(a, b) for a, b in zip(clone.actor.parameters(), algo.actor.parameters()))
 

@@ -88,7 +88,9 @@ def test_masac_save_then_load_gives_identical_actions_and_updates():
     clone = make_algorithm("masac", SPEC, SMALL, seed=9)
     clone.load_state_dict(algo.state_dict())
     assert torch.equal(clone.act(result.obs, None, deterministic=True), algo.act(result.obs, None, deterministic=True))
-    assert torch.equal(clone.act(result.obs, None, deterministic=False), algo.act(result.obs, None, deterministic=False))
+    assert torch.equal(
+        clone.act(result.obs, None, deterministic=False), algo.act(result.obs, None, deterministic=False)
+    )
     assert clone.update() == algo.update()
     assert clone.temperature.alpha.item() == algo.temperature.alpha.item()
 

@@ -59,7 +59,9 @@ def test_matd3_save_then_load_gives_identical_actions():
         algo.update()
     clone = make_algorithm("matd3", SPEC, SMALL, seed=9)
     clone.load_state_dict(algo.state_dict())
-    assert torch.equal(clone.act(result.obs, None, deterministic=False), algo.act(result.obs, None, deterministic=False))
+    assert torch.equal(
+        clone.act(result.obs, None, deterministic=False), algo.act(result.obs, None, deterministic=False)
+    )
     assert clone.update() == algo.update()
 
 
@@ -73,8 +75,16 @@ def test_matd3_beats_the_random_policy_on_simple_spread(tmp_path):
 
     env, eval_env = make_mpe_env(num_envs=8, seed=0), make_mpe_env(num_envs=10, seed=10_000)
     algo = make_algorithm("matd3", env.spec, {"batch_size": 256}, seed=0)
-    cfg = TrainerConfig(total_env_steps=40_000, num_envs=8, warmup_steps=5_000, updates_per_step=4,
-                        eval_interval=0, checkpoint_interval=0, run_dir=str(tmp_path), progress=False)
+    cfg = TrainerConfig(
+        total_env_steps=40_000,
+        num_envs=8,
+        warmup_steps=5_000,
+        updates_per_step=4,
+        eval_interval=0,
+        checkpoint_interval=0,
+        run_dir=str(tmp_path),
+        progress=False,
+    )
     Trainer(cfg, algo, env).train()
 
     class Uniform:

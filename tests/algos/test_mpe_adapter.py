@@ -48,8 +48,9 @@ def test_the_installed_mpe2_replays_the_episode_of_mpe2_1_1_1():
     for got, want in zip(replayed["steps"], recorded["steps"]):
         assert got.keys() == want.keys()
         for key in got:
-            np.testing.assert_allclose(np.asarray(got[key], dtype=float), np.asarray(want[key], dtype=float),
-                                       rtol=0, atol=1e-6, err_msg=key)
+            np.testing.assert_allclose(
+                np.asarray(got[key], dtype=float), np.asarray(want[key], dtype=float), rtol=0, atol=1e-6, err_msg=key
+            )
     np.testing.assert_allclose(replayed["state"], recorded["state"], rtol=0, atol=1e-6)
 
 
@@ -75,7 +76,7 @@ def test_steps_and_rewards_match_direct_pettingzoo_stepping_across_episodes():
         assert np.array_equal(np.stack([obs[a] for a in ref.possible_agents]), result.obs[k].numpy())
         assert np.array_equal(ref.state(), result.state[k].numpy())  # state = mpe2's state()
     gen = torch.Generator().manual_seed(0)
-    for t in range(60):  # crosses two automatic resets
+    for _ in range(60):  # crosses two automatic resets
         actions = torch.rand(2, 3, 2, generator=gen) * 2 - 1
         result = env.step(actions)
         for k, (ref, _) in enumerate(refs):

@@ -87,8 +87,9 @@ def test_record_refuses_actions_the_policy_did_not_sample():
 
 def _identity_values(algo, channels=1):
     """V read off the first observation entry (un-normalised), every channel alike."""
-    algo.config = algo.config.model_copy(update={"normalize_observations": False, "normalize_rewards": False,
-                                                 "value_normalization": False})
+    algo.config = algo.config.model_copy(
+        update={"normalize_observations": False, "normalize_rewards": False, "value_normalization": False}
+    )
     algo.critic_input = lambda obs, state: obs
     algo.critic_forward = lambda x, topology: (x[..., :1].expand(*x.shape[:-1], channels), {})
 
@@ -103,12 +104,27 @@ def test_gae_matches_a_hand_computed_example():
     v = [0.5, 1.0, -1.0, 3.0]  # V(s_0..s_3)
     no = torch.zeros(1, dtype=torch.bool)
     for t, r in enumerate([1.0, 0.0, 2.0]):
-        algo.rollout.add(actor_input=torch.zeros(1, 1, 7), raw_action=torch.zeros(1, 1, 2), log_prob=torch.zeros(1, 1),
-                         reward=torch.tensor([[[r]]]), obs=torch.full((1, 1, 6), v[t]), state=torch.zeros(1, 10),
-                         topology=torch.ones(1, 1, 1, dtype=torch.bool), scene=torch.zeros(1, 1, dtype=torch.long),
-                         terminated=no, truncated=no)
-    algo.rollout.last = type("Last", (), {"obs": torch.full((1, 1, 6), v[3]), "state": torch.zeros(1, 10),
-                                          "topology": torch.ones(1, 1, 1, dtype=torch.bool)})()
+        algo.rollout.add(
+            actor_input=torch.zeros(1, 1, 7),
+            raw_action=torch.zeros(1, 1, 2),
+            log_prob=torch.zeros(1, 1),
+            reward=torch.tensor([[[r]]]),
+            obs=torch.full((1, 1, 6), v[t]),
+            state=torch.zeros(1, 10),
+            topology=torch.ones(1, 1, 1, dtype=torch.bool),
+            scene=torch.zeros(1, 1, dtype=torch.long),
+            terminated=no,
+            truncated=no,
+        )
+    algo.rollout.last = type(
+        "Last",
+        (),
+        {
+            "obs": torch.full((1, 1, 6), v[3]),
+            "state": torch.zeros(1, 10),
+            "topology": torch.ones(1, 1, 1, dtype=torch.bool),
+        },
+    )()
     adv, ret, old, _ = algo.advantages_and_returns()
     assert torch.allclose(adv.flatten(), torch.tensor([2.98688, 2.204, 5.7]), atol=1e-5)
     assert torch.allclose(ret.flatten(), adv.flatten() + torch.tensor(v[:3]))
@@ -136,7 +152,9 @@ def test_truncated_episodes_bootstrap_from_their_final_state_and_terminated_ones
     assert torch.allclose(ret[1, ..., 0], d["reward"][1, ..., 0] + gamma * finals[1], atol=1e-6)
     assert not torch.allclose(finals[1], d["obs"][2, ..., 0], atol=1e-3)  # the reset state differs
     # every step terminates: the return is the reward alone
-    algo, _ = filled("mappo", steps=4, overrides=overrides, env=SyntheticEnv(SPEC, num_envs=4, seed=1, terminate_prob=1.0))
+    algo, _ = filled(
+        "mappo", steps=4, overrides=overrides, env=SyntheticEnv(SPEC, num_envs=4, seed=1, terminate_prob=1.0)
+    )
     _identity_values(algo)
     _, ret, _, _ = algo.advantages_and_returns()
     assert torch.allclose(ret, algo.rollout.data["reward"])
@@ -270,8 +288,12 @@ def test_save_then_load_gives_identical_actions(name):
     algo, result = filled(name, steps=3)  # a partly filled rollout travels too
     restored = make_algorithm(name, SPEC, SMALL_OF[name], seed=123)
     restored.load_state_dict(algo.state_dict())
-    assert torch.equal(algo.act(result.obs, None, deterministic=True), restored.act(result.obs, None, deterministic=True))
-    assert torch.equal(algo.act(result.obs, None, deterministic=False), restored.act(result.obs, None, deterministic=False))
+    assert torch.equal(
+        algo.act(result.obs, None, deterministic=True), restored.act(result.obs, None, deterministic=True)
+    )
+    assert torch.equal(
+        algo.act(result.obs, None, deterministic=False), restored.act(result.obs, None, deterministic=False)
+    )
     assert restored.rollout.t == 3
 
 
@@ -282,8 +304,16 @@ def test_a_run_resumed_mid_rollout_continues_exactly(tmp_path, name):
 
     def trainer(run_dir, total):
         env = SyntheticEnv(SPEC, num_envs=2, seed=0)
-        cfg = TrainerConfig(total_env_steps=total, num_envs=2, warmup_steps=0, eval_interval=0,
-                            checkpoint_interval=0, seed=3, run_dir=str(run_dir), progress=False)
+        cfg = TrainerConfig(
+            total_env_steps=total,
+            num_envs=2,
+            warmup_steps=0,
+            eval_interval=0,
+            checkpoint_interval=0,
+            seed=3,
+            run_dir=str(run_dir),
+            progress=False,
+        )
         return Trainer(cfg, make_algorithm(name, SPEC, {**SMALL_OF[name], "anneal_lr": False}, seed=0), env)
 
     full = trainer(tmp_path / "full", 120)

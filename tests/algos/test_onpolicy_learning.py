@@ -17,8 +17,17 @@ from samarl.env.tracking_env import TrackingEnv
 @pytest.mark.slow
 def test_samarl_learns_to_close_in_and_track_4v2_calm(tmp_path):
     steps = 786_432  # 96 rollouts of 32 steps of 256 worlds
-    summary = train("samarl", "4v2-calm", seed=0, run_dir=tmp_path / "run", total_env_steps=steps, num_envs=256,
-                    eval_episodes=20, trainer_overrides={"eval_interval": 0, "checkpoint_interval": 0}, progress=False)
+    summary = train(
+        "samarl",
+        "4v2-calm",
+        seed=0,
+        run_dir=tmp_path / "run",
+        total_env_steps=steps,
+        num_envs=256,
+        eval_episodes=20,
+        trainer_overrides={"eval_interval": 0, "checkpoint_interval": 0},
+        progress=False,
+    )
     trained = summary["last_eval"]["accuracy_mean"]
     env = TrackingEnv(resolve_config("4v2-calm"), num_envs=20, seed=EVAL_SEED_OFFSET)
     still, _ = run_episodes(env, lambda obs: torch.zeros(*obs.shape[:-1], 3), seed=EVAL_SEED_OFFSET)
@@ -45,8 +54,16 @@ def test_mappo_with_the_authors_mpe_settings_beats_the_random_policy_on_simple_s
     env = make_mpe_env("simple_spread_v3", num_envs=32, seed=0)
     eval_env = make_mpe_env("simple_spread_v3", num_envs=10, seed=10_000)
     algo = make_algorithm("mappo", env.spec, PAPER_SETTINGS["mappo"], seed=0)
-    cfg = TrainerConfig(total_env_steps=60_000, num_envs=32, warmup_steps=0, eval_interval=0, checkpoint_interval=0,
-                        seed=0, run_dir=str(tmp_path), progress=False)
+    cfg = TrainerConfig(
+        total_env_steps=60_000,
+        num_envs=32,
+        warmup_steps=0,
+        eval_interval=0,
+        checkpoint_interval=0,
+        seed=0,
+        run_dir=str(tmp_path),
+        progress=False,
+    )
     trainer = Trainer(cfg, algo, env)
     trainer.train()
     trainer.close()

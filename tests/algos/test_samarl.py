@@ -12,8 +12,16 @@ from samarl.env.spec import EnvSpec
 from stepping import collect
 
 SPEC = EnvSpec(n_agents=3, obs_dim=6, state_dim=10, act_dim=2, n_scenes=4, episode_limit=5)
-SMALL = {"batch_size": 32, "buffer_size": 500, "hidden": [32, 32], "latent_dim": 16, "encoder_hidden": [32],
-         "critic_dim": 16, "n_heads": 2, "critic_hidden": [32]}
+SMALL = {
+    "batch_size": 32,
+    "buffer_size": 500,
+    "hidden": [32, 32],
+    "latent_dim": 16,
+    "encoder_hidden": [32],
+    "critic_dim": 16,
+    "n_heads": 2,
+    "critic_hidden": [32],
+}
 
 
 def filled(overrides=None, spec=SPEC, steps=20, seed=0):
@@ -85,8 +93,10 @@ def test_save_then_load_gives_identical_actions_and_updates(overrides):
     clone = make_algorithm("samarl_offpolicy", SPEC, {**SMALL, **overrides}, seed=77)
     clone.load_state_dict(algo.state_dict())
     for deterministic in (True, False):
-        assert torch.equal(clone.act(result.obs, None, deterministic=deterministic),
-                           algo.act(result.obs, None, deterministic=deterministic))
+        assert torch.equal(
+            clone.act(result.obs, None, deterministic=deterministic),
+            algo.act(result.obs, None, deterministic=deterministic),
+        )
     assert clone.update() == algo.update()
 
 
@@ -162,7 +172,9 @@ def test_td_targets_use_the_target_scene_head_the_twin_minimum_and_stop_at_termi
     live = (~batch.terminated).float()[:, None]
     assert torch.allclose(y_scene, batch.reward_scene + 0.95 * live * q_scene, atol=1e-6)
     assert torch.allclose(y_general, batch.reward_general + 0.95 * live * q_general, atol=1e-6)
-    assert torch.allclose(y_scene[:4], batch.reward_scene[:4]) and torch.allclose(y_general[:4], batch.reward_general[:4])
+    assert torch.allclose(y_scene[:4], batch.reward_scene[:4]) and torch.allclose(
+        y_general[:4], batch.reward_general[:4]
+    )
 
 
 def test_the_critic_and_target_are_one_ensemble_of_four_members():
@@ -341,8 +353,16 @@ def test_samarl_beats_the_random_policy_on_simple_spread(tmp_path):
 
     env, eval_env = make_mpe_env(num_envs=8, seed=0), make_mpe_env(num_envs=10, seed=10_000)
     algo = make_algorithm("samarl_offpolicy", env.spec, {"buffer_size": 30_000}, seed=0)
-    cfg = TrainerConfig(total_env_steps=30_000, num_envs=8, warmup_steps=2_500, updates_per_step=1,
-                        eval_interval=0, checkpoint_interval=0, run_dir=str(tmp_path), progress=False)
+    cfg = TrainerConfig(
+        total_env_steps=30_000,
+        num_envs=8,
+        warmup_steps=2_500,
+        updates_per_step=1,
+        eval_interval=0,
+        checkpoint_interval=0,
+        run_dir=str(tmp_path),
+        progress=False,
+    )
     Trainer(cfg, algo, env).train()
     learned = evaluate_returns(eval_env, algo, 20, seed=10_000)["return_mean"]
     random_policy = evaluate_returns(eval_env, UniformPolicy(2, 0), 20, seed=10_000)["return_mean"]
@@ -362,11 +382,24 @@ def test_samarl_beats_the_random_policy_on_4v2_calm(tmp_path):
     env = samarl.make_env("4v2-calm", num_envs=16, seed=0, autoreset=True)
     eval_env = samarl.make_env("4v2-calm", num_envs=10, seed=1_000_000)
     algo = make_algorithm("samarl_offpolicy", env.spec, {"buffer_size": 12_000}, seed=0)
-    cfg = TrainerConfig(total_env_steps=12_000, num_envs=16, warmup_steps=2_000, updates_per_step=1,
-                        eval_interval=0, checkpoint_interval=0, run_dir=str(tmp_path), progress=False)
+    cfg = TrainerConfig(
+        total_env_steps=12_000,
+        num_envs=16,
+        warmup_steps=2_000,
+        updates_per_step=1,
+        eval_interval=0,
+        checkpoint_interval=0,
+        run_dir=str(tmp_path),
+        progress=False,
+    )
     Trainer(cfg, algo, env).train()
     learned, _ = run_episodes(eval_env, lambda obs: algo.act(obs, None, deterministic=True), seed=1_000_000)
     gen = torch.Generator().manual_seed(0)
-    random_policy, _ = run_episodes(eval_env, lambda obs: torch.rand(obs.shape[:-1] + (3,), generator=gen) * 2 - 1, seed=1_000_000)
-    assert learned["return"].mean() > random_policy["return"].mean() + 300.0, (learned["return"], random_policy["return"])
+    random_policy, _ = run_episodes(
+        eval_env, lambda obs: torch.rand(obs.shape[:-1] + (3,), generator=gen) * 2 - 1, seed=1_000_000
+    )
+    assert learned["return"].mean() > random_policy["return"].mean() + 300.0, (
+        learned["return"],
+        random_policy["return"],
+    )
     assert learned["collisions"].mean() < 0.5 * random_policy["collisions"].mean()

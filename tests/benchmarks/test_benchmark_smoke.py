@@ -65,10 +65,15 @@ def test_mpe_is_left_out_beyond_its_batch_sizes():
 
 def test_round_ratios_pair_each_round_and_the_table_counts_the_faster_rounds():
     M = env_throughput.Measurement
-    case = env_throughput.Case("12v4-calm", 12, 4, {
-        "samarl": M("samarl", 12, 4, steps=10, seconds=[1.0, 2.0, 1.0]),  # 480, 240, 480 agent-steps/s
-        "vmas": M("vmas", 12, 4, steps=5, seconds=[0.25, 0.5, 1.0]),  # 960, 480, 240
-    })
+    case = env_throughput.Case(
+        "12v4-calm",
+        12,
+        4,
+        {
+            "samarl": M("samarl", 12, 4, steps=10, seconds=[1.0, 2.0, 1.0]),  # 480, 240, 480 agent-steps/s
+            "vmas": M("vmas", 12, 4, steps=5, seconds=[0.25, 0.5, 1.0]),  # 960, 480, 240
+        },
+    )
     assert env_throughput.round_ratios(case, "vmas", of="samarl") == pytest.approx([0.5, 0.5, 2.0])
     row = env_throughput.paired_table([case]).splitlines()[-1]
     assert "samarl" in row and "1.00×" in row and "1 of 3" in row  # mean of 0.5, 0.5, 2.0
@@ -85,8 +90,9 @@ def test_cli_writes_the_markdown_table_and_json(tmp_path, capsys, keep_threads):
     pytest.importorskip("vmas")
     pytest.importorskip("mpe2")
     out = tmp_path / "throughput.json"
-    env_throughput.main(["--quick", "--batch-sizes", "1", "--steps", "2", "--threads", "1",
-                         "--markdown", "--json", str(out)])
+    env_throughput.main(
+        ["--quick", "--batch-sizes", "1", "--steps", "2", "--threads", "1", "--markdown", "--json", str(out)]
+    )
     printed = capsys.readouterr().out
     assert "| agents |" in printed and "| acoustic/ideal |" in printed and "rounds faster" in printed
     payload = json.loads(out.read_text())

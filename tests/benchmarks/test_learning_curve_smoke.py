@@ -9,14 +9,33 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[2]))  # the repository r
 
 from benchmarks import learning_curve  # noqa: E402
 
-TINY = ["--preset", "4v2-calm", "--seeds", "0", "--steps", "256", "--num-envs", "4", "--eval-every", "128",
-        "--eval-episodes", "2", "--set", "episode.max_steps=20", "--algo-set", "rollout_length=8",
-        "--algo-set", "hidden=[16,16]"]
+TINY = [
+    "--preset",
+    "4v2-calm",
+    "--seeds",
+    "0",
+    "--steps",
+    "256",
+    "--num-envs",
+    "4",
+    "--eval-every",
+    "128",
+    "--eval-episodes",
+    "2",
+    "--set",
+    "episode.max_steps=20",
+    "--algo-set",
+    "rollout_length=8",
+    "--algo-set",
+    "hidden=[16,16]",
+]
 
 
 def test_runs_every_algorithm_and_writes_the_curves_with_the_scripted_reference(tmp_path, capsys):
     out = tmp_path / "lc"
-    result = learning_curve.main([*TINY, "--algos", "samarl", "mappo", "--out", str(out), "--plot", str(tmp_path / "c.png")])
+    result = learning_curve.main(
+        [*TINY, "--algos", "samarl", "mappo", "--out", str(out), "--plot", str(tmp_path / "c.png")]
+    )
     assert (tmp_path / "c.png").stat().st_size > 0
     for algo in ("samarl", "mappo"):
         curve = result["algorithms"][algo]["curve"]
@@ -34,8 +53,18 @@ def test_runs_every_algorithm_and_writes_the_curves_with_the_scripted_reference(
 
 
 def test_summary_reports_the_first_evaluation_at_the_threshold_and_bounded_intervals():
-    curves = {"a": {0: [{"env_step": 100, "wall_s": 60.0, "accuracy": 0.5}, {"env_step": 200, "wall_s": 120.0, "accuracy": 0.9}],
-                    1: [{"env_step": 100, "wall_s": 30.0, "accuracy": 0.95}, {"env_step": 200, "wall_s": 90.0, "accuracy": 1.0}]}}
+    curves = {
+        "a": {
+            0: [
+                {"env_step": 100, "wall_s": 60.0, "accuracy": 0.5},
+                {"env_step": 200, "wall_s": 120.0, "accuracy": 0.9},
+            ],
+            1: [
+                {"env_step": 100, "wall_s": 30.0, "accuracy": 0.95},
+                {"env_step": 200, "wall_s": 90.0, "accuracy": 1.0},
+            ],
+        }
+    }
     summary = learning_curve.summarise(curves, 0.85, episode_steps=100)["a"]
     assert summary["reach"][0] == {"env_steps": 200, "episodes": 2.0, "minutes": 2.0}
     assert summary["reach"][1]["env_steps"] == 100

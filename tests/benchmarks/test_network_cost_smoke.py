@@ -22,8 +22,27 @@ def test_cli_prints_the_side_by_side_table_and_writes_json(tmp_path, capsys):
     threads = torch.get_num_threads()
     out = tmp_path / "network_cost.json"
     try:
-        network_cost.main(["--presets", "4v2-calm", "--batch-sizes", "1", "--repeats", "1", "--warmup", "1",
-                           "--target-s", "0.01", "--max-s", "1", "--min-steps", "2", "--markdown", "--json", str(out)])
+        network_cost.main(
+            [
+                "--presets",
+                "4v2-calm",
+                "--batch-sizes",
+                "1",
+                "--repeats",
+                "1",
+                "--warmup",
+                "1",
+                "--target-s",
+                "0.01",
+                "--max-s",
+                "1",
+                "--min-steps",
+                "2",
+                "--markdown",
+                "--json",
+                str(out),
+            ]
+        )
     finally:
         torch.set_num_threads(threads)
     assert "acoustic / ideal |" in capsys.readouterr().out

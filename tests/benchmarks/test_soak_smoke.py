@@ -11,8 +11,24 @@ from benchmarks import soak  # noqa: E402
 
 def test_soak_samples_memory_and_writes_its_verdict(tmp_path, capsys):
     path = tmp_path / "soak.json"
-    code = soak.main(["--preset", "4v2-calm", "--num-envs", "2", "--steps", "30", "--sample-every", "10",
-                      "--warmup", "10", "--limit", "10", "--json", str(path)])
+    code = soak.main(
+        [
+            "--preset",
+            "4v2-calm",
+            "--num-envs",
+            "2",
+            "--steps",
+            "30",
+            "--sample-every",
+            "10",
+            "--warmup",
+            "10",
+            "--limit",
+            "10",
+            "--json",
+            str(path),
+        ]
+    )
     assert code == 0 and "growth" in capsys.readouterr().out
     record = json.loads(path.read_text())
     assert [s["step"] for s in record["samples"]] == [10, 20, 30]

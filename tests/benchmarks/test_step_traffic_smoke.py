@@ -25,7 +25,9 @@ def test_the_counts_of_a_step_are_the_same_on_every_run(capsys):
     runs = [step_traffic.measure("4v2-calm", num_envs=2, network=None, start=1, steps=2) for _ in range(2)]
     assert runs[0].bytes == runs[1].bytes and runs[0].ops == runs[1].ops
     assert any(stage.startswith("env/tracking_env:") for stage in runs[0].bytes)
-    step_traffic.main(["--preset", "4v2-calm", "--num-envs", "2", "--from", "0", "--steps", "1", "--top", "3", "--lines"])
+    step_traffic.main(
+        ["--preset", "4v2-calm", "--num-envs", "2", "--from", "0", "--steps", "1", "--top", "3", "--lines"]
+    )
     lines = capsys.readouterr().out.splitlines()
     assert lines[0].startswith("samarl `4v2-calm` over the acoustic network, B = 2") and "whole step" in lines[4]
 

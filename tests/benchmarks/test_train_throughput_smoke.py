@@ -13,7 +13,9 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[2]))  # the repository r
 
 from benchmarks import train_throughput  # noqa: E402
 
-TINY = train_throughput.Settings(num_envs=2, batch_size=8, buffer_size=64, fill=8, repeats=1, warmup=1, steps=1, updates=1)
+TINY = train_throughput.Settings(
+    num_envs=2, batch_size=8, buffer_size=64, fill=8, repeats=1, warmup=1, steps=1, updates=1
+)
 
 
 def test_each_algorithm_is_timed_collecting_and_updating_beside_the_scripted_controller():
@@ -43,8 +45,20 @@ def test_off_policy_updates_learn_from_a_buffer_of_the_algorithms_own_transition
 def test_cli_writes_the_markdown_table_and_json(tmp_path, capsys):
     out = tmp_path / "train_throughput.json"
     threads = torch.get_num_threads()  # passed on, so the test leaves the process's thread count as it was
-    train_throughput.main(["--quick", "--algorithms", "maddpg", "--num-envs", "2", "--threads", str(threads),
-                           "--markdown", "--json", str(out)])
+    train_throughput.main(
+        [
+            "--quick",
+            "--algorithms",
+            "maddpg",
+            "--num-envs",
+            "2",
+            "--threads",
+            str(threads),
+            "--markdown",
+            "--json",
+            str(out),
+        ]
+    )
     assert "| preset " in capsys.readouterr().out
     payload = json.loads(out.read_text())
     assert payload["machine"]["threads"] == threads and "--quick" in payload["command"]

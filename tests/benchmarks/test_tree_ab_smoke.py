@@ -14,13 +14,32 @@ def test_both_trees_are_timed_block_by_block_and_the_worktree_is_removed(tmp_pat
     if inside.returncode != 0:
         pytest.skip("not a git checkout: nothing to compare with")
     out = tmp_path / "ab.json"
-    result = tree_ab.main(["--before", "HEAD", "--preset", "4v2-calm", "--num-envs", "2", "--rounds", "1",
-                           "--skip", "1", "--blocks", "2", "--markdown", "--json", str(out)])
+    result = tree_ab.main(
+        [
+            "--before",
+            "HEAD",
+            "--preset",
+            "4v2-calm",
+            "--num-envs",
+            "2",
+            "--rounds",
+            "1",
+            "--skip",
+            "1",
+            "--blocks",
+            "2",
+            "--markdown",
+            "--json",
+            str(out),
+        ]
+    )
     assert [len(result["times_ms"][k]) for k in ("before", "after")] == [2, 2]
     assert all(ms > 0 for v in result["times_ms"].values() for ms in v)
     assert "| after / before |" in capsys.readouterr().out
     assert json.loads(out.read_text())["summary"]["after"]["n"] == 2
-    worktrees = tree_ab.subprocess.run(["git", "-C", str(tree_ab.REPO), "worktree", "list"], capture_output=True, text=True)
+    worktrees = tree_ab.subprocess.run(
+        ["git", "-C", str(tree_ab.REPO), "worktree", "list"], capture_output=True, text=True
+    )
     assert "before" not in worktrees.stdout
 
 

@@ -23,8 +23,14 @@ LOSSLESS = {
 def make_network(preset: str = "4v2-calm", num_envs: int = 1, seed: int = 0, **overrides) -> AcousticNetwork:
     cfg = load_config(preset, overrides)
     return AcousticNetwork(
-        cfg.network, num_envs, cfg.episode.n_auvs, cfg.episode.n_targets, "cpu",
-        arena_size_m=cfg.world.arena.size_m, depth_m=cfg.world.arena.depth_max_m, dt_s=cfg.episode.dt_s,
+        cfg.network,
+        num_envs,
+        cfg.episode.n_auvs,
+        cfg.episode.n_targets,
+        "cpu",
+        arena_size_m=cfg.world.arena.size_m,
+        depth_m=cfg.world.arena.depth_max_m,
+        dt_s=cfg.episode.dt_s,
         generator=torch.Generator().manual_seed(seed),
     )
 
@@ -36,15 +42,27 @@ def network_input(net: AcousticNetwork, pos: torch.Tensor, time_s: float, **fiel
     M = net.n_targets
     assign = torch.arange(N) * M // N  # balanced blocks
     base = dict(
-        time_s=torch.full((B,), float(time_s)), pos_est=pos, vel_est=torch.zeros(B, N, 3), true_pos=pos,
-        alive=torch.ones(B, N, dtype=torch.bool), det_target=assign.expand(B, N).clone(),
-        det_info=torch.eye(3).expand(B, N, 3, 3).clone(), det_info_vec=torch.zeros(B, N, 3),
-        det_valid=torch.zeros(B, N, dtype=torch.bool), det_rel_pos=torch.zeros(B, N, 3),
-        head_assignment=assign.expand(B, N).clone(), head_ring_slot=torch.zeros(B, N, dtype=torch.long),
-        head_ring_group=torch.ones(B, N, dtype=torch.long), head_ring_phase=torch.zeros(B, M),
+        time_s=torch.full((B,), float(time_s)),
+        pos_est=pos,
+        vel_est=torch.zeros(B, N, 3),
+        true_pos=pos,
+        alive=torch.ones(B, N, dtype=torch.bool),
+        det_target=assign.expand(B, N).clone(),
+        det_info=torch.eye(3).expand(B, N, 3, 3).clone(),
+        det_info_vec=torch.zeros(B, N, 3),
+        det_valid=torch.zeros(B, N, dtype=torch.bool),
+        det_rel_pos=torch.zeros(B, N, 3),
+        head_assignment=assign.expand(B, N).clone(),
+        head_ring_slot=torch.zeros(B, N, dtype=torch.long),
+        head_ring_group=torch.ones(B, N, dtype=torch.long),
+        head_ring_phase=torch.zeros(B, M),
         head_est_pos=torch.zeros(B, M, 3),
-        head_est_vel=torch.zeros(B, M, 3), head_est_std=torch.ones(B, M), head_est_age_s=torch.zeros(B, M),
-        instant_reward=torch.zeros(B, N), error_flags=torch.zeros(B, N, dtype=torch.int32), obstacles=None,
+        head_est_vel=torch.zeros(B, M, 3),
+        head_est_std=torch.ones(B, M),
+        head_est_age_s=torch.zeros(B, M),
+        instant_reward=torch.zeros(B, N),
+        error_flags=torch.zeros(B, N, dtype=torch.int32),
+        obstacles=None,
     )
     base.update(fields)
     return NetworkInput(**base)
@@ -59,8 +77,10 @@ def line_positions(num_envs: int, distances_m: list[float], depth_m: float = 40.
 
 def sphere(num_envs: int, center: tuple[float, float, float], radius_m: float) -> Obstacles:
     return Obstacles(
-        center=torch.tensor(center).expand(num_envs, 1, 3).clone(), radius=torch.full((num_envs, 1), radius_m),
-        is_cylinder=torch.zeros(num_envs, 1, dtype=torch.bool), active=torch.ones(num_envs, 1, dtype=torch.bool),
+        center=torch.tensor(center).expand(num_envs, 1, 3).clone(),
+        radius=torch.full((num_envs, 1), radius_m),
+        is_cylinder=torch.zeros(num_envs, 1, dtype=torch.bool),
+        active=torch.ones(num_envs, 1, dtype=torch.bool),
     )
 
 

@@ -23,8 +23,10 @@ def brute_force_hits(net, obstacles, fb, fs, snd, occ, sender, active, pos_all, 
     p_arrive = occ[fb.unsqueeze(-1), ps].unsqueeze(-1) + (torch.cdist(p_pos, rx) / net.sound_speed).unsqueeze(2)
     p_done = p_arrive + net.slot_airtime[ps][..., None, None]  # [K, P', 3, R]
     overlap = (
-        (p_arrive < done.view(K, 1, 1, R)) & (arrive.view(K, 1, 1, R) < p_done)
-        & active[fb.unsqueeze(-1), ps][..., None, None] & (p_snd[..., None, None] != rid)
+        (p_arrive < done.view(K, 1, 1, R))
+        & (arrive.view(K, 1, 1, R) < p_done)
+        & active[fb.unsqueeze(-1), ps][..., None, None]
+        & (p_snd[..., None, None] != rid)
         & (occ[fb.unsqueeze(-1), ps] >= 0).unsqueeze(-1)
     )
     qk, qp, _, qr = overlap.nonzero(as_tuple=True)
@@ -39,8 +41,10 @@ def brute_force_busy(net, fb, occ, arrive, done):
     own_start = occ[fb.view(K, 1, 1), own.clamp(min=0)]  # [K, R, J, 3]
     own_end = own_start + net.slot_airtime[own.clamp(min=0)].unsqueeze(-1)
     return (
-        (own_start < done.view(K, R, 1, 1)) & (arrive.view(K, R, 1, 1) < own_end) & (own >= 0).unsqueeze(-1)
-    ).flatten(2).any(-1)
+        ((own_start < done.view(K, R, 1, 1)) & (arrive.view(K, R, 1, 1) < own_end) & (own >= 0).unsqueeze(-1))
+        .flatten(2)
+        .any(-1)
+    )
 
 
 @pytest.mark.parametrize("overrides", [{}, ALOHA], ids=["tdma", "aloha"])

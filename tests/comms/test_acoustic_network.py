@@ -126,7 +126,9 @@ def test_tdma_with_the_guard_has_no_collisions_and_a_short_guard_collides():
     pos = line_positions(B, [50.0, 600.0, 650.0])  # far followers: their replies overlap at the head
     # The arena-diagonal guard (0.579 s; the cycle then needs 5.07 s) covers every link; the
     # preset's 455 m guard does not cover 650 m, nor does a 20 m one.
-    full = make_network(num_envs=B, **LOSSLESS, **{"network.schedule.guard_range_m": None, "network.schedule.cycle_s": 6.0})
+    full = make_network(
+        num_envs=B, **LOSSLESS, **{"network.schedule.guard_range_m": None, "network.schedule.cycle_s": 6.0}
+    )
     run(full, pos, steps=18)
     short = make_network(num_envs=B, **LOSSLESS, **{"network.schedule.guard_range_m": 20.0})
     run(short, pos, steps=12)
@@ -179,8 +181,12 @@ def test_followers_learn_their_heads_state_from_the_loc_request():
     assert int(net.state.head[0, 0]) == 0
     est = bc.TargetEstimate(0, (0.0, 0.0, -10.0), (0.0, 0.0, 0.0), 1.0, 0.0, 0.0)
     msg = bc.LocRequest(
-        bc.Header(1, bc.BROADCAST_ADDRESS, 0, 0.537), 0, 4.0, bc.AUVState(tuple(pos[0, 0].tolist()), tuple(vel[0, 0].tolist())),
-        (bc.LocalTask(0, 0, 0),), (est,),
+        bc.Header(1, bc.BROADCAST_ADDRESS, 0, 0.537),
+        0,
+        4.0,
+        bc.AUVState(tuple(pos[0, 0].tolist()), tuple(vel[0, 0].tolist())),
+        (bc.LocalTask(0, 0, 0),),
+        (est,),
     )
     got = bc.decode(bc.encode(msg)).head_state
     for i in (1, 2, 3):
@@ -224,10 +230,14 @@ def test_followers_act_on_the_last_local_task():
 def test_the_batched_fields_equal_the_codec_round_trip():
     B, N = 64, 4
     gen = torch.Generator().manual_seed(5)
-    pos = torch.stack([
-        torch.rand(B, N, generator=gen) * 600 - 300, torch.rand(B, N, generator=gen) * 600 - 300,
-        -torch.rand(B, N, generator=gen) * 150 - 1,
-    ], -1)
+    pos = torch.stack(
+        [
+            torch.rand(B, N, generator=gen) * 600 - 300,
+            torch.rand(B, N, generator=gen) * 600 - 300,
+            -torch.rand(B, N, generator=gen) * 150 - 1,
+        ],
+        -1,
+    )
     vel = torch.rand(B, N, 3, generator=gen) * 6 - 3
     reward = torch.rand(B, N, generator=gen) * 80 - 40
     rel = torch.rand(B, N, 3, generator=gen) * 1000 - 500  # beyond +-409.6: saturates in both paths
@@ -237,15 +247,28 @@ def test_the_batched_fields_equal_the_codec_round_trip():
     phase = torch.rand(B, 2, generator=gen) * 20 - 10  # any angle: wraps in both paths
     net = make_network(num_envs=B, **LOSSLESS)
     inp = network_input(
-        net, pos, 1.0, vel_est=vel, instant_reward=reward, det_rel_pos=rel, det_valid=torch.ones(B, N, dtype=torch.bool),
-        head_est_pos=est_pos, head_est_vel=est_vel, head_est_std=est_std, head_est_age_s=est_age, head_ring_phase=phase,
+        net,
+        pos,
+        1.0,
+        vel_est=vel,
+        instant_reward=reward,
+        det_rel_pos=rel,
+        det_valid=torch.ones(B, N, dtype=torch.bool),
+        head_est_pos=est_pos,
+        head_est_vel=est_vel,
+        head_est_std=est_std,
+        head_est_age_s=est_age,
+        head_ring_phase=phase,
     )
     reply, task = net._contents(inp)
     header = bc.Header(bc.auv_address(1), bc.auv_address(0), 0, 1.0)
     for b in range(0, B, 7):
         for i in range(N):
             msg = bc.LocReply(
-                header, bc.AUVState(tuple(pos[b, i].tolist()), tuple(vel[b, i].tolist())), float(reward[b, i]), 0,
+                header,
+                bc.AUVState(tuple(pos[b, i].tolist()), tuple(vel[b, i].tolist())),
+                float(reward[b, i]),
+                0,
                 bc.TargetDetection(0, tuple(rel[b, i].tolist())),
             )
             out = bc.decode(bc.encode(msg))
@@ -257,8 +280,12 @@ def test_the_batched_fields_equal_the_codec_round_trip():
             assert torch.allclose(offset, decoded, atol=1e-4)
         estimates = tuple(
             bc.TargetEstimate(
-                j, tuple(est_pos[b, j].tolist()), tuple(est_vel[b, j].tolist()), float(est_std[b, j]),
-                float(est_age[b, j]), float(phase[b, j]),
+                j,
+                tuple(est_pos[b, j].tolist()),
+                tuple(est_vel[b, j].tolist()),
+                float(est_std[b, j]),
+                float(est_age[b, j]),
+                float(phase[b, j]),
             )
             for j in range(2)
         )
@@ -270,7 +297,9 @@ def test_the_batched_fields_equal_the_codec_round_trip():
         assert reply[b, 0, 3:6].tolist() == list(torch.tensor(req.head_state.velocity, dtype=torch.float32))
         for i in range(N):
             e = req.target_estimates[int(task[b, 0, i, 0])]
-            want = torch.tensor([*e.position, *e.velocity, e.position_std_m, e.age_s, e.ring_phase_rad], dtype=torch.float32)
+            want = torch.tensor(
+                [*e.position, *e.velocity, e.position_std_m, e.age_s, e.ring_phase_rad], dtype=torch.float32
+            )
             assert task[b, 0, i, 3:12].tolist() == want.tolist()
 
 
@@ -281,7 +310,9 @@ def test_a_receiver_holds_exactly_what_the_codec_delivers():
     vel = torch.zeros(1, 4, 3)
     vel[0, 1] = torch.tensor([1.23456, -0.98765, 0.01234])
     out = run(net, pos, steps=3, vel_est=vel)[-1]
-    msg = bc.LocReply(bc.Header(2, 1, 0, 1.234), bc.AUVState(tuple(pos[0, 1].tolist()), tuple(vel[0, 1].tolist())), 0.0, 0, None)
+    msg = bc.LocReply(
+        bc.Header(2, 1, 0, 1.234), bc.AUVState(tuple(pos[0, 1].tolist()), tuple(vel[0, 1].tolist())), 0.0, 0, None
+    )
     got = bc.decode(bc.encode(msg)).auv_state
     assert out.neighbor_pos[0, 0, 1].tolist() == list(torch.tensor(got.position, dtype=torch.float32))
     assert out.neighbor_vel[0, 0, 1].tolist() == list(torch.tensor(got.velocity, dtype=torch.float32))
@@ -307,7 +338,9 @@ def test_overheard_detections_of_the_same_target_are_fused():
     assert fused[0] == fused[2] == fused[3] == 2 and fused[1] == 0  # once per cycle, two cycles
     # The head keeps every report as its latest fix of that target, whichever it tracks.
     fix = net.head_view()
-    assert torch.allclose(fix.fix_pos[0], torch.stack([pos[0, 1] + rel[0, 1], (pos[0, 2] + pos[0, 3]) / 2 + rel[0, 2]]), atol=1e-3)
+    assert torch.allclose(
+        fix.fix_pos[0], torch.stack([pos[0, 1] + rel[0, 1], (pos[0, 2] + pos[0, 3]) / 2 + rel[0, 2]]), atol=1e-3
+    )
 
 
 def test_bits_sent_are_the_codec_bits_of_the_packets_sent():
@@ -345,7 +378,9 @@ def test_infeasible_cycle_fails_when_the_network_is_built():
     cfg = load_config("4v2-calm", {"network.kind": "ideal", "network.schedule.cycle_s": 3.0})  # ideal: not checked
     need = required_cycle_s(1, [4], [2], 600.0, 160.0, cfg.network)
     with pytest.raises(ScheduleError, match=rf"needs {need:.3f} s but schedule\.cycle_s=3 s"):
-        AcousticNetwork(cfg.network, 1, 4, 2, "cpu", arena_size_m=600.0, depth_m=160.0, dt_s=1.0, generator=torch.Generator())
+        AcousticNetwork(
+            cfg.network, 1, 4, 2, "cpu", arena_size_m=600.0, depth_m=160.0, dt_s=1.0, generator=torch.Generator()
+        )
 
 
 def test_traffic_budget_against_capacity_and_naive_broadcast():

@@ -11,8 +11,20 @@ import torch
 import samarl
 from samarl.comms import channel as ch
 from samarl.comms.acoustic import (
-    _R_INFO, _R_POS, _R_TARGET, _R_VALID, _R_VEL, _R_Z, _T_EST, _T_GROUP, _T_PHASE, _T_SLOT, _T_TARGET, LOC_REPLY,
-    LOC_REQUEST, AcousticNetwork,
+    _R_INFO,
+    _R_POS,
+    _R_TARGET,
+    _R_VALID,
+    _R_VEL,
+    _R_Z,
+    _T_EST,
+    _T_GROUP,
+    _T_PHASE,
+    _T_SLOT,
+    _T_TARGET,
+    LOC_REPLY,
+    LOC_REQUEST,
+    AcousticNetwork,
 )
 from samarl.tensorstate import TensorState
 
@@ -63,7 +75,9 @@ def reference_receive(net, t, advance):
     wz_sum = torch.zeros(B * N * M, 3).index_add_(0, key, w.unsqueeze(-1) * z)
     newest = torch.full((B * N * M,), -math.inf).scatter_reduce(0, key, torch.where(det, stamp2, -math.inf), "amax")
     got = (w_sum > 0).view(B, N, M)
-    st.fix_pos = torch.where(got.unsqueeze(-1), (wz_sum / w_sum.clamp(min=1e-12).unsqueeze(-1)).view(B, N, M, 3), st.fix_pos)
+    st.fix_pos = torch.where(
+        got.unsqueeze(-1), (wz_sum / w_sum.clamp(min=1e-12).unsqueeze(-1)).view(B, N, M, 3), st.fix_pos
+    )
     st.fix_var = torch.where(got, (1.0 / w_sum.clamp(min=1e-12)).view(B, N, M), st.fix_var)
     st.fix_stamp_s = torch.where(got, newest.view(B, N, M), st.fix_stamp_s)
 
@@ -128,9 +142,9 @@ def test_bpsk_shortcut_gives_exactly_the_formula():
     cfg = samarl.make_env("12v4-calm", num_envs=1, seed=0).network.channel
     for n in (1, 31, 4099):
         ebn0 = torch.exp(torch.randn(n, 13, generator=gen) * 4)  # from deep fades to far past the shortcut
-        ebn0.view(-1)[:: 97] = math.nan
-        ebn0.view(-1)[1:: 89] = math.inf
-        ebn0.view(-1)[2:: 83] = 0.0
+        ebn0.view(-1)[::97] = math.nan
+        ebn0.view(-1)[1::89] = math.inf
+        ebn0.view(-1)[2::83] = 0.0
         for bits in (1, 160, torch.randint(0, 5000, (n, 1), generator=gen), torch.tensor(10**6)):
             bits_t = torch.as_tensor(bits, dtype=torch.float32)
             expected = torch.exp(bits_t * torch.log1p(-ch.bit_error_rate(ebn0, "bpsk")))

@@ -40,8 +40,12 @@ def test_narrow_band_noise_is_the_spectrum_plus_ten_log_bandwidth():
 def test_noise_components_dominate_where_coates_says():
     # Turbulence below ~10 Hz, shipping ~10-100 Hz, wind ~0.1-100 kHz, thermal above ~100 kHz.
     f = [0.005, 0.05, 10.0, 500.0]
-    parts = [ac.turbulence_noise_psd_db, lambda x: ac.shipping_noise_psd_db(x, 0.5),
-             lambda x: ac.wind_noise_psd_db(x, 3.0), ac.thermal_noise_psd_db]
+    parts = [
+        ac.turbulence_noise_psd_db,
+        lambda x: ac.shipping_noise_psd_db(x, 0.5),
+        lambda x: ac.wind_noise_psd_db(x, 3.0),
+        ac.thermal_noise_psd_db,
+    ]
     for k, fk in enumerate(f):
         levels = [float(p(fk)) for p in parts]
         assert max(range(4), key=levels.__getitem__) == k, (fk, levels)

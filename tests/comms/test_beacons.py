@@ -219,13 +219,26 @@ def test_absent_detection_is_the_valid_bit_and_saves_its_bits(msg):
 def test_docs_tables_match_the_codec():
     text = DOC.read_text()
     for t in [None, *bc.BeaconType]:
-        assert bc.layout_markdown(t) in text, f"docs/communication.md is stale for {t}: rerun docs/figures/make_link_budget.py"
+        assert bc.layout_markdown(t) in text, (
+            f"docs/communication.md is stale for {t}: rerun docs/figures/make_link_budget.py"
+        )
 
 
 def test_docs_name_every_field_of_spec_section_5():
     text = DOC.read_text()
-    for name in ["Mission_type", "Glo_con", "Task_number", "Cluster_topo", "Exe_progress", "Est_reward",
-                 "Local_task", "Control_cycle", "AUV_state", "Instant_reward", "Error_flag"]:
+    for name in [
+        "Mission_type",
+        "Glo_con",
+        "Task_number",
+        "Cluster_topo",
+        "Exe_progress",
+        "Est_reward",
+        "Local_task",
+        "Control_cycle",
+        "AUV_state",
+        "Instant_reward",
+        "Error_flag",
+    ]:
         assert re.search(rf"`{name}`", text), name
 
 

@@ -19,7 +19,9 @@ LONGEST_BITS = bit_length(BeaconType.LOC_REQUEST, n_tasks=6, n_estimates=3)
 N_MC = 200_000
 
 
-def _delivery_ratio(cfg: ChannelConfig, distance_m: float, bits: int = LONGEST_BITS, seed: int = 0) -> tuple[float, float]:
+def _delivery_ratio(
+    cfg: ChannelConfig, distance_m: float, bits: int = LONGEST_BITS, seed: int = 0
+) -> tuple[float, float]:
     """Monte Carlo delivery ratio over N_MC independent links, and its standard error."""
     gen = torch.Generator().manual_seed(seed)
     delivered, _, _ = ch.sample_delivery(torch.full((N_MC,), distance_m), bits, cfg, gen)
@@ -126,7 +128,9 @@ def test_rician_and_rayleigh_gains_have_unit_mean_and_the_right_deep_fades():
     gen = torch.Generator().manual_seed(0)
     rayleigh = ch.sample_fading_gain((400_000,), CALM.model_copy(update={"fading": "rayleigh"}), gen, "cpu")
     rician = ch.sample_fading_gain((400_000,), CALM, gen, "cpu")
-    assert rayleigh.mean().item() == pytest.approx(1.0, abs=0.01) and rician.mean().item() == pytest.approx(1.0, abs=0.01)
+    assert rayleigh.mean().item() == pytest.approx(1.0, abs=0.01) and rician.mean().item() == pytest.approx(
+        1.0, abs=0.01
+    )
     # Rayleigh power is exponential: P(g < 0.1) = 1 - e^-0.1; a direct path (K = 4) makes deep fades rarer.
     assert (rayleigh < 0.1).float().mean().item() == pytest.approx(1 - math.exp(-0.1), abs=0.003)
     assert (rician < 0.1).float().mean().item() < 0.25 * (rayleigh < 0.1).float().mean().item()

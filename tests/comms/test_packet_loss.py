@@ -64,7 +64,9 @@ def test_the_loss_draws_do_not_move_the_worlds_own_random_stream():
 
 
 def test_a_checkpointed_lossy_world_continues_exactly():
-    env = samarl.make_env("4v2-calm", num_envs=4, seed=5, overrides={"network.loss.burst": 0.3, "network.loss.uniform": 0.2})
+    env = samarl.make_env(
+        "4v2-calm", num_envs=4, seed=5, overrides={"network.loss.burst": 0.3, "network.loss.uniform": 0.2}
+    )
     env.reset()
     act = torch.zeros(4, env.n_agents, 3)
     for _ in range(10):

@@ -50,7 +50,9 @@ def test_loc_request_head_state_estimate_and_ring_phase_equal_the_codec_round_tr
     age = _uniform(gen, 0, 200, N)
     phase = _uniform(gen, -10, 10, N)  # several turns either way: wraps in both paths
     phase[:4] = torch.tensor([-torch.pi, torch.pi, 0.0, 2 * torch.pi])  # the ends of the turn
-    head_pos = torch.stack([_uniform(gen, -1000, 1000, N), _uniform(gen, -1000, 1000, N), _uniform(gen, -160, 0, N)], -1)
+    head_pos = torch.stack(
+        [_uniform(gen, -1000, 1000, N), _uniform(gen, -1000, 1000, N), _uniform(gen, -160, 0, N)], -1
+    )
     head_vel = _uniform(gen, -3, 3, N, 3)
     pos_q, vel_q, std_q, age_q = q.quantize_target_estimate(pos, vel, std, age)
     phase_q = q.quantize_ring_phase(phase)
@@ -90,10 +92,18 @@ def test_glo_fields_and_timestamp_equal_the_codec_round_trip():
     constraints = bc.GlobalConstraints(600.0, 5.0, 160.0, 10.0)
     for k in range(N):
         header = bc.Header(0, bc.BROADCAST_ADDRESS, 0, float(stamp[k]))
-        req = bc.decode(bc.encode(bc.GloRequest(header, 0, 1, constraints, (bc.TaskTarget(5, tuple(coarse[k].tolist())),))))
+        req = bc.decode(
+            bc.encode(bc.GloRequest(header, 0, 1, constraints, (bc.TaskTarget(5, tuple(coarse[k].tolist())),)))
+        )
         rep = bc.decode(
             bc.encode(
-                bc.GloReply(_header(k), 0, bc.ClusterTopology((0,), (0,)), (bc.TaskProgress(5, 1, float(progress[k])),), float(est_reward[k]))
+                bc.GloReply(
+                    _header(k),
+                    0,
+                    bc.ClusterTopology((0,), (0,)),
+                    (bc.TaskProgress(5, 1, float(progress[k])),),
+                    float(est_reward[k]),
+                )
             )
         )
         assert torch.equal(coarse_q[k], torch.tensor(req.task_number[0].coarse_position, dtype=torch.float32))
@@ -135,8 +145,11 @@ def test_a_vector_error_names_the_first_bad_component_its_first_value_and_its_co
         q.quantize_auv_state(pos, torch.zeros(4, 3))
 
 
-@pytest.mark.parametrize("fields", [bc.POSITION, bc.VELOCITY3, bc.EST_POSITION, bc.EST_VELOCITY3, bc.DETECTION_OFFSET3,
-                                    bc.COARSE_POSITION], ids=lambda fs: "-".join(f"{f.name}{f.bits}" for f in fs))
+@pytest.mark.parametrize(
+    "fields",
+    [bc.POSITION, bc.VELOCITY3, bc.EST_POSITION, bc.EST_VELOCITY3, bc.DETECTION_OFFSET3, bc.COARSE_POSITION],
+    ids=lambda fs: "-".join(f"{f.name}{f.bits}" for f in fs),
+)
 def test_a_vector_quantised_together_equals_its_components_one_by_one(fields):
     gen = torch.Generator().manual_seed(3)
     # Inside every component's range (for saturating fields twice as wide), the first 100 rows on
@@ -145,7 +158,8 @@ def test_a_vector_quantised_together_equals_its_components_one_by_one(fields):
     x = torch.stack([_uniform(gen, wide * f.lo, wide * f.hi, 4000) for f in fields], -1).double()
     codes = torch.stack([torch.randint(0, f.top_code, (100,), generator=gen) for f in fields], -1)
     x[:100] = (codes + torch.tensor([f.offset + 0.5 for f in fields], dtype=torch.float64)) * torch.tensor(
-        [f.step for f in fields], dtype=torch.float64)
+        [f.step for f in fields], dtype=torch.float64
+    )
     for dtype in (torch.float64, torch.float32):
         v = x.to(dtype)
         want = torch.stack([q.quantize(v[..., k], f) for k, f in enumerate(fields)], -1)

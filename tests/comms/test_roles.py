@@ -84,7 +84,11 @@ def test_a_silent_head_is_replaced_within_the_silence_cycles_and_followers_learn
             new_head_at = k
             assert out.replan[0] and out.roles[0, head] == 1 and out.roles[0, 0] == 0
         followers = [i for i in (1, 2, 3) if i != head]
-        if new_head_at is not None and learnt_at is None and all(int(net.state.known_head[0, i]) == head for i in followers):
+        if (
+            new_head_at is not None
+            and learnt_at is None
+            and all(int(net.state.known_head[0, i]) == head for i in followers)
+        ):
             learnt_at = k
     # The last Loc_Request of the dead head was heard at 4.537 s: silence is declared after 4.537 + 12 s.
     assert new_head_at is not None and new_head_at <= 6 + silence + net.dt

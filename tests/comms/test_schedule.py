@@ -126,7 +126,9 @@ def _tdma_collisions(cfg: NetworkConfig, seed: int = 0) -> int:
     sched = build_schedule(2, [6, 6], 2, 600.0, 160.0, cfg)
     gen = torch.Generator().manual_seed(seed)
     n_worlds, n = 256, 13  # node 0: USV; 1..6 cluster 0; 7..12 cluster 1
-    pos = torch.rand(n_worlds, n, 3, generator=gen) * torch.tensor([600.0, 600.0, -160.0]) - torch.tensor([300.0, 300.0, 0.0])
+    pos = torch.rand(n_worlds, n, 3, generator=gen) * torch.tensor([600.0, 600.0, -160.0]) - torch.tensor(
+        [300.0, 300.0, 0.0]
+    )
     pos[:, 0, 2] = 0.0
     delay = propagation_delay_s(torch.cdist(pos, pos), cfg.channel)  # [W, tx, rx]
     start = torch.zeros(n_worlds, n)

@@ -48,7 +48,9 @@ def test_ring_slots_follow_bearing_and_count_the_group():
     target = torch.zeros(1, 1, 3)
     ang = torch.tensor([0.1, 2.2, -2.0])
     pos = torch.stack([50 * torch.cos(ang), 50 * torch.sin(ang), torch.zeros(3)], -1).unsqueeze(0)
-    slot, group, phase = ring_slots(pos, target, torch.zeros(1, 3, dtype=torch.long), torch.ones(1, 3, dtype=torch.bool))
+    slot, group, phase = ring_slots(
+        pos, target, torch.zeros(1, 3, dtype=torch.long), torch.ones(1, 3, dtype=torch.bool)
+    )
     assert slot.tolist() == [[1, 2, 0]]
     assert group.tolist() == [[3, 3, 3]]
     assert torch.isclose(phase[0, 0], torch.tensor(-2.0))

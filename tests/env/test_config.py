@@ -1,6 +1,7 @@
 """Configuration loads presets, applies overrides, and rejects bad input with a clear message."""
 
 import pytest
+from pydantic import ValidationError
 
 from samarl.env.config import ConfigError, load_config, load_config_file, parse_cli_override, preset_names
 
@@ -95,7 +96,7 @@ def test_inverted_depth_range_is_rejected():
 
 def test_config_is_immutable():
     cfg = load_config("4v2")
-    with pytest.raises(Exception):
+    with pytest.raises(ValidationError, match="frozen"):
         cfg.reward.w_track = 3.0  # type: ignore[misc]
 
 

@@ -16,8 +16,8 @@ def env4():
 
 def test_step_result_shapes(env4):
     r = env4.reset()
-    B, N, O, S = 3, 4, env4.spec.obs_dim, env4.spec.state_dim
-    assert r.obs.shape == (B, N, O) and r.state.shape == (B, S)
+    B, N, D, S = 3, 4, env4.spec.obs_dim, env4.spec.state_dim
+    assert r.obs.shape == (B, N, D) and r.state.shape == (B, S)
     r = env4.step(torch.zeros(B, N, 3))
     for name in ("reward", "reward_scene", "reward_general", "scene"):
         assert getattr(r, name).shape == (B, N), name
@@ -132,7 +132,9 @@ def test_python_cost_of_a_step_does_not_grow_with_the_number_of_agents():
 def test_runs_on_cuda():
     # Past two re-plans of the task allocation (period 20 s) and an automatic reset: the first
     # re-plan after the launch is where a CPU tensor once met the batch (test_device_placement.py).
-    env = samarl.make_env("12v4-interfered", num_envs=8, device="cuda", seed=0, autoreset=True, episode={"max_steps": 45})
+    env = samarl.make_env(
+        "12v4-interfered", num_envs=8, device="cuda", seed=0, autoreset=True, episode={"max_steps": 45}
+    )
     r = env.reset()
     ended = 0
     for _ in range(50):
@@ -194,7 +196,9 @@ def test_teammate_features_read_shared_tables_as_their_materialised_copies():
         env.step(torch.rand(3, env.n_agents, 3, generator=torch.Generator().manual_seed(5)) * 2 - 1)
     net = env.network.exchange(env._network_input())
     assert net.neighbor_pos.stride(1) == 0  # the shared form this test is about
-    full = dataclasses.replace(net, neighbor_pos=net.neighbor_pos.contiguous(), neighbor_vel=net.neighbor_vel.contiguous())
+    full = dataclasses.replace(
+        net, neighbor_pos=net.neighbor_pos.contiguous(), neighbor_vel=net.neighbor_vel.contiguous()
+    )
     mates = env._teammates(net)
     assert torch.equal(mates, env._teammates(full))
     # The nearest teammate of AUV 0 in world 1, by its relative position (the first 3 features).

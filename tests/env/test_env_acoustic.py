@@ -73,10 +73,15 @@ def test_killing_the_lc_auv_yields_a_new_one_within_three_cycles_and_tracking_co
     silence = env.network.silence_s
     within = kill_at + int(silence) + 1
     assert (roles[within - 1, :, 0] == 0).all() and (roles[within - 1, :, 1:].sum(-1) == 1).all()
-    assert (roles[within - 1:, :, 1:].sum(-1) == 1).all()  # and it stays one head
-    idle = samarl.make_env("4v2-calm", num_envs=B, seed=11, episode={**episode, "failed_auvs": [0], "fail_at_step": kill_at})
+    assert (roles[within - 1 :, :, 1:].sum(-1) == 1).all()  # and it stays one head
+    idle = samarl.make_env(
+        "4v2-calm", num_envs=B, seed=11, episode={**episode, "failed_auvs": [0], "fail_at_step": kill_at}
+    )
     r_idle, _ = _episode(idle, _idle)
-    accuracy, idle_accuracy = r.info["episode"]["accuracy"].mean().item(), r_idle.info["episode"]["accuracy"].mean().item()
+    accuracy, idle_accuracy = (
+        r.info["episode"]["accuracy"].mean().item(),
+        r_idle.info["episode"]["accuracy"].mean().item(),
+    )
     assert accuracy > 0.35 and accuracy > idle_accuracy + 0.3, (accuracy, idle_accuracy)
 
 
@@ -143,7 +148,9 @@ def test_the_heads_allocate_from_what_they_have_heard():
 
 
 def test_a_dead_follower_leaves_the_plan_once_the_head_stops_hearing_it():
-    env = samarl.make_env("4v2-calm", num_envs=4, seed=7, episode={"max_steps": 80, "failed_auvs": [2], "fail_at_step": 20})
+    env = samarl.make_env(
+        "4v2-calm", num_envs=4, seed=7, episode={"max_steps": 80, "failed_auvs": [2], "fail_at_step": 20}
+    )
     policy = ScriptedController.for_env(env)
     r = env.reset()
     plan = []
@@ -171,9 +178,17 @@ def test_naive_all_to_all_bits_match_a_hand_count():
     tracker = MetricTracker(1, 4, 2, ("track",), 30.0, 8, 1.0, torch.device("cpu"), capacity_bps=1000.0)
     for t in range(8):
         tracker.update(
-            torch.tensor([t]), torch.full((1, 4), 30.0), torch.zeros(1, 2), torch.tensor([5.0]),
-            torch.zeros(1, 4, dtype=torch.bool), torch.zeros(1, 4), torch.zeros(1, 4, 1),
-            torch.tensor([100.0]), torch.zeros(1), torch.zeros(1), naive_broadcast_bits(alive, det, 4.0, 1.0),
+            torch.tensor([t]),
+            torch.full((1, 4), 30.0),
+            torch.zeros(1, 2),
+            torch.tensor([5.0]),
+            torch.zeros(1, 4, dtype=torch.bool),
+            torch.zeros(1, 4),
+            torch.zeros(1, 4, 1),
+            torch.tensor([100.0]),
+            torch.zeros(1),
+            torch.zeros(1),
+            naive_broadcast_bits(alive, det, 4.0, 1.0),
         )
     ep = tracker.summarize(torch.tensor([0]))
     assert ep["naive_bits_per_auv_s"].item() == 150.0 and ep["naive_load_share"].item() == pytest.approx(0.6)
@@ -189,7 +204,9 @@ def test_the_beacons_need_fewer_bits_than_a_naive_all_to_all_broadcast_at_12v4()
     ep = r.info["episode"]
     n, cycle = env.n_agents, env.network.cycle
     # The naive scheme: 11 addressed Loc_Replies of 176 or 224 bits per AUV per 7 s cycle.
-    assert ((ep["naive_bits_per_auv_s"] >= (n - 1) * 176 / cycle) & (ep["naive_bits_per_auv_s"] <= (n - 1) * 224 / cycle)).all()
+    assert (
+        (ep["naive_bits_per_auv_s"] >= (n - 1) * 176 / cycle) & (ep["naive_bits_per_auv_s"] <= (n - 1) * 224 / cycle)
+    ).all()
     assert (ep["bits_per_auv_s"] < ep["naive_bits_per_auv_s"] / 5).all()
     assert (ep["load_share"] < 1.0).all() and (ep["naive_load_share"] > 3.0).all()  # the modem holds only the beacons
     assert torch.allclose(ep["load_share"], ep["bits_per_auv_s"] * n / 1000.0)
@@ -215,11 +232,15 @@ def test_followers_draw_their_ring_from_the_phase_their_last_loc_request_brought
     assert torch.equal(env.ring_phase, turned)
     angle = env.ring_phase + 2 * math.pi * env.ring_slot / env.ring_group
     ring = env.ring_points() - env.track.x[..., :3]
-    assert torch.allclose(ring[..., :2], env.cfg.reward.d_target_m * torch.stack([angle.cos(), angle.sin()], -1), atol=1e-4)
+    assert torch.allclose(
+        ring[..., :2], env.cfg.reward.d_target_m * torch.stack([angle.cos(), angle.sin()], -1), atol=1e-4
+    )
 
 
 def test_a_failed_lc_auv_is_replaced_by_a_new_one_within_the_silence_it_waits():
-    env = samarl.make_env("12v4-calm", num_envs=3, seed=4, episode={"max_steps": 60, "failed_heads": 1, "fail_at_step": 10})
+    env = samarl.make_env(
+        "12v4-calm", num_envs=3, seed=4, episode={"max_steps": 60, "failed_heads": 1, "fail_at_step": 10}
+    )
     policy = ScriptedController.for_env(env)
     r = env.reset()
     heads, alive = [], []
@@ -239,10 +260,12 @@ def test_a_failed_lc_auv_is_replaced_by_a_new_one_within_the_silence_it_waits():
 
 
 def test_failed_followers_are_drawn_among_the_followers_and_faults_are_bounded():
-    env = samarl.make_env("12v4-calm", num_envs=8, seed=2, episode={"max_steps": 30, "failed_followers": 3, "fail_at_step": 5})
+    env = samarl.make_env(
+        "12v4-calm", num_envs=8, seed=2, episode={"max_steps": 30, "failed_followers": 3, "fail_at_step": 5}
+    )
     policy = ScriptedController.for_env(env)
     r = env.reset()
-    for t in range(6):
+    for _ in range(6):
         before = r.info.get("roles")
         r = env.step(policy(r.obs))
     died = ~env.alive

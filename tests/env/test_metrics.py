@@ -37,9 +37,17 @@ def test_tracker_matches_the_trajectory_function():
     tracker = MetricTracker(B, N, M, ("track",), 30.0, T, 1.0, torch.device("cpu"), capacity_bps=1000.0)
     for t in range(T):
         tracker.update(
-            torch.full((B,), t), dist[t], dist[t].min(-1, keepdim=True).values, torch.full((B,), 5.0),
-            torch.zeros(B, N, dtype=torch.bool), torch.ones(B, N), torch.ones(B, N, 1),
-            torch.zeros(B), torch.zeros(B), torch.zeros(B), torch.zeros(B),
+            torch.full((B,), t),
+            dist[t],
+            dist[t].min(-1, keepdim=True).values,
+            torch.full((B,), 5.0),
+            torch.zeros(B, N, dtype=torch.bool),
+            torch.ones(B, N),
+            torch.ones(B, N, 1),
+            torch.zeros(B),
+            torch.zeros(B),
+            torch.zeros(B),
+            torch.zeros(B),
         )
     out = tracker.summarize(torch.arange(B))
     expected = torch.stack([tracking_accuracy(dist[:, b], 30.0) for b in range(B)])
@@ -52,8 +60,16 @@ def test_dead_auv_scores_misses():
     tracker = MetricTracker(1, 2, 1, ("track",), 30.0, 2, 1.0, torch.device("cpu"), capacity_bps=1000.0)
     for t in range(2):
         tracker.update(
-            torch.tensor([t]), torch.tensor([[30.0, float("inf")]]), torch.tensor([[0.0]]), torch.tensor([5.0]),
-            torch.zeros(1, 2, dtype=torch.bool), torch.zeros(1, 2), torch.zeros(1, 2, 1),
-            torch.zeros(1), torch.zeros(1), torch.zeros(1), torch.zeros(1),
+            torch.tensor([t]),
+            torch.tensor([[30.0, float("inf")]]),
+            torch.tensor([[0.0]]),
+            torch.tensor([5.0]),
+            torch.zeros(1, 2, dtype=torch.bool),
+            torch.zeros(1, 2),
+            torch.zeros(1, 2, 1),
+            torch.zeros(1),
+            torch.zeros(1),
+            torch.zeros(1),
+            torch.zeros(1),
         )
     assert tracker.summarize(torch.tensor([0]))["accuracy"].item() == 0.5

@@ -41,7 +41,9 @@ def test_formation_reward_is_zero_for_a_perfect_pair_and_triangle():
 def test_formation_reward_penalises_a_collapsed_formation_and_close_teammates():
     pair, mates = _ring(3, radius=3.0)  # sides of 5.2 m: far from d_form = 52 m and under d_auv = 10 m
     r = formation_reward(pair, mates, mates, torch.full((1, 3), 3), CFG)
-    expected = -(abs(3 * math.sqrt(3) - 60 * math.sin(math.pi / 3)) / (60 * math.sin(math.pi / 3))) - 2 * CFG.spacing_penalty
+    expected = (
+        -(abs(3 * math.sqrt(3) - 60 * math.sin(math.pi / 3)) / (60 * math.sin(math.pi / 3))) - 2 * CFG.spacing_penalty
+    )
     assert torch.allclose(r, torch.full((1, 3), expected), atol=1e-4)
 
 
@@ -68,11 +70,22 @@ def test_split_sums_to_total_with_the_configured_weights():
     pair = torch.rand(B, N, N, generator=g) * 80
     mates = ~torch.eye(N, dtype=torch.bool).expand(B, N, N)
     r = compute_reward(
-        dist_m=torch.rand(B, N, generator=g) * 100, approach_before_m=torch.rand(B, N, generator=g) * 100,
-        approach_m=torch.rand(B, N, generator=g) * 100, pair_dist=pair, same_target=mates, teammates=mates,
-        group_size=torch.full((B, N), N), vel=torch.rand(B, N, 3, generator=g), prev_vel=torch.rand(B, N, 3, generator=g),
-        target_vel=torch.rand(B, N, 3, generator=g), collided=torch.tensor([[True, False, False], [False] * 3]),
-        alive=torch.ones(B, N, dtype=torch.bool), cfg=CFG, v_max=2.5, a_max=1.0, dt=1.0,
+        dist_m=torch.rand(B, N, generator=g) * 100,
+        approach_before_m=torch.rand(B, N, generator=g) * 100,
+        approach_m=torch.rand(B, N, generator=g) * 100,
+        pair_dist=pair,
+        same_target=mates,
+        teammates=mates,
+        group_size=torch.full((B, N), N),
+        vel=torch.rand(B, N, 3, generator=g),
+        prev_vel=torch.rand(B, N, 3, generator=g),
+        target_vel=torch.rand(B, N, 3, generator=g),
+        collided=torch.tensor([[True, False, False], [False] * 3]),
+        alive=torch.ones(B, N, dtype=torch.bool),
+        cfg=CFG,
+        v_max=2.5,
+        a_max=1.0,
+        dt=1.0,
     )
     c = r.components
     assert torch.allclose(r.scene, CFG.w_track * c["track"] + CFG.w_vel * c["vel"] + CFG.w_approach * c["approach"])
@@ -85,11 +98,22 @@ def test_dead_auvs_get_no_reward():
     B, N = 1, 2
     mates = ~torch.eye(N, dtype=torch.bool).expand(B, N, N)
     r = compute_reward(
-        dist_m=torch.tensor([[10.0, 10.0]]), approach_before_m=torch.tensor([[22.0, 22.0]]),
-        approach_m=torch.tensor([[20.0, 20.0]]), pair_dist=torch.full((B, N, N), 5.0), same_target=mates, teammates=mates,
-        group_size=torch.full((B, N), 2), vel=torch.ones(B, N, 3), prev_vel=torch.zeros(B, N, 3),
-        target_vel=torch.zeros(B, N, 3), collided=torch.ones(B, N, dtype=torch.bool),
-        alive=torch.tensor([[True, False]]), cfg=CFG, v_max=2.5, a_max=1.0, dt=1.0,
+        dist_m=torch.tensor([[10.0, 10.0]]),
+        approach_before_m=torch.tensor([[22.0, 22.0]]),
+        approach_m=torch.tensor([[20.0, 20.0]]),
+        pair_dist=torch.full((B, N, N), 5.0),
+        same_target=mates,
+        teammates=mates,
+        group_size=torch.full((B, N), 2),
+        vel=torch.ones(B, N, 3),
+        prev_vel=torch.zeros(B, N, 3),
+        target_vel=torch.zeros(B, N, 3),
+        collided=torch.ones(B, N, dtype=torch.bool),
+        alive=torch.tensor([[True, False]]),
+        cfg=CFG,
+        v_max=2.5,
+        a_max=1.0,
+        dt=1.0,
     )
     assert r.total[0, 1] == 0.0 and r.total[0, 0] != 0.0
 
@@ -112,11 +136,21 @@ def test_velocity_and_formation_count_only_within_the_coordination_range():
     B, N = 1, 2
     mates = ~torch.eye(N, dtype=torch.bool).expand(B, N, N)
     kwargs = dict(
-        dist_m=torch.tensor([[40.0, 200.0]]), approach_before_m=torch.tensor([[10.0, 170.0]]),
+        dist_m=torch.tensor([[40.0, 200.0]]),
+        approach_before_m=torch.tensor([[10.0, 170.0]]),
         approach_m=torch.tensor([[10.0, 170.0]]),
-        pair_dist=torch.full((B, N, N), 5.0), same_target=mates, teammates=mates, group_size=torch.full((B, N), 2),
-        vel=torch.ones(B, N, 3), prev_vel=torch.zeros(B, N, 3), target_vel=torch.zeros(B, N, 3),
-        collided=torch.zeros(B, N, dtype=torch.bool), alive=torch.ones(B, N, dtype=torch.bool), v_max=2.5, a_max=1.0, dt=1.0,
+        pair_dist=torch.full((B, N, N), 5.0),
+        same_target=mates,
+        teammates=mates,
+        group_size=torch.full((B, N), 2),
+        vel=torch.ones(B, N, 3),
+        prev_vel=torch.zeros(B, N, 3),
+        target_vel=torch.zeros(B, N, 3),
+        collided=torch.zeros(B, N, dtype=torch.bool),
+        alive=torch.ones(B, N, dtype=torch.bool),
+        v_max=2.5,
+        a_max=1.0,
+        dt=1.0,
     )
     everywhere = compute_reward(cfg=CFG, **kwargs).components
     gated = compute_reward(cfg=RewardConfig(coordination_range_m=60.0), **kwargs).components

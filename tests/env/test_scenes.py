@@ -7,8 +7,12 @@ from samarl.env.scenes import Scene, label_scenes
 
 def _label(clearance, age, dist):
     return label_scenes(
-        torch.tensor([clearance]), torch.tensor([age]), torch.tensor([dist]),
-        obstacle_range_m=25.0, fresh_age_s=10.0, d_target_m=30.0,
+        torch.tensor([clearance]),
+        torch.tensor([age]),
+        torch.tensor([dist]),
+        obstacle_range_m=25.0,
+        fresh_age_s=10.0,
+        d_target_m=30.0,
     ).item()
 
 

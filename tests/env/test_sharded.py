@@ -24,8 +24,10 @@ def sharded():
 
 
 def _shards(seed: int):
-    return [samarl.make_env(PRESET, num_envs=n, seed=s, autoreset=True, overrides=SHORT)
-            for n, s in zip(shard_sizes(B, W), independent_seeds(seed, W))]
+    return [
+        samarl.make_env(PRESET, num_envs=n, seed=s, autoreset=True, overrides=SHORT)
+        for n, s in zip(shard_sizes(B, W), independent_seeds(seed, W))
+    ]
 
 
 def _assert_same(got, want, path="result"):
@@ -42,6 +44,7 @@ def _assert_same(got, want, path="result"):
 def _joined(results, starts):
     """What the sharded result should be: every per-world tensor concatenated, the episode
     summaries of the shards where an episode ended, their world indices shifted."""
+
     def join(values, key=None, offsets=starts):
         present = [(v, o) for v, o in zip(values, offsets) if v is not None]
         if key == "episode_env_ids":
@@ -68,7 +71,10 @@ def test_each_shard_is_the_environment_of_its_worlds_and_seed(sharded):
     assert isinstance(sharded, ShardedEnv) and sharded.sizes == [3, 2] and sharded.num_envs == B
     shards = _shards(11)
     starts = [0, 3]
-    _assert_same(vars(sharded.reset(seed=11)), _joined([s.reset(seed=seed) for s, seed in zip(shards, independent_seeds(11, W))], starts))
+    _assert_same(
+        vars(sharded.reset(seed=11)),
+        _joined([s.reset(seed=seed) for s, seed in zip(shards, independent_seeds(11, W))], starts),
+    )
     gen = torch.Generator().manual_seed(0)
     ended = 0
     for _ in range(16):

@@ -65,14 +65,17 @@ def test_measure_reports_every_variant_and_hold_and_the_summary_pools_the_seeds(
             assert row["gap low"] <= row["gap mean"] <= row["gap high"] and math.isfinite(row["gap / |Q|"])
 
 
-@pytest.mark.parametrize("kwargs, match", [
-    ({"num_envs": 1}, "num_envs=1"),
-    ({"start_step": -1}, "start_step=-1"),
-    ({"holds": ()}, "holds=()"),
-    ({"holds": (0,)}, r"holds=\(0,\)"),
-    ({"horizon": 3, "holds": (5,)}, "horizon=3"),
-    ({"gamma": 1.5}, "gamma=1.5"),
-])
+@pytest.mark.parametrize(
+    "kwargs, match",
+    [
+        ({"num_envs": 1}, "num_envs=1"),
+        ({"start_step": -1}, "start_step=-1"),
+        ({"holds": ()}, "holds=()"),
+        ({"holds": (0,)}, r"holds=\(0,\)"),
+        ({"horizon": 3, "holds": (5,)}, "horizon=3"),
+        ({"gamma": 1.5}, "gamma=1.5"),
+    ],
+)
 def test_bad_settings_are_refused(kwargs, match):
     with pytest.raises(ValueError, match=match):
         GapConfig(**kwargs)
@@ -83,8 +86,9 @@ def test_rollouts_that_would_reach_the_episode_end_are_refused():
         measure(GapConfig(start_step=300, horizon=100), seed=0)
 
 
-@pytest.mark.parametrize("argv", [["--preset", "5v5-calm"], ["--holds", "1,x"], ["--set", "reward.w_track=-1"],
-                                  ["--start-step", "390"]])
+@pytest.mark.parametrize(
+    "argv", [["--preset", "5v5-calm"], ["--holds", "1,x"], ["--set", "reward.w_track=-1"], ["--start-step", "390"]]
+)
 def test_cli_refuses_bad_input_before_the_rollouts(argv, capsys):
     with pytest.raises(SystemExit) as exit_info:
         main(argv)

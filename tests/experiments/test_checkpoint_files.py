@@ -19,8 +19,12 @@ class RunsCode:
 
 def damage(path, how):
     data = path.read_bytes()
-    blobs = {"empty": b"", "truncated": data[: len(data) // 2], "random bytes": os.urandom(4096),
-             "text": b"not a checkpoint\n"}
+    blobs = {
+        "empty": b"",
+        "truncated": data[: len(data) // 2],
+        "random bytes": os.urandom(4096),
+        "text": b"not a checkpoint\n",
+    }
     path.write_bytes(blobs[how])
 
 
@@ -55,7 +59,11 @@ def test_a_training_checkpoint_loads_weights_only_and_round_trips_numpy_state(tm
     assert not list(tmp_path.glob("*.tmp"))
     torch.load(tmp_path / "c.pt", weights_only=True)  # data only
     loaded = checkpoint.load(tmp_path / "c.pt")
-    assert loaded["rng"][0] == "MT19937" and (loaded["rng"][1] == [0, 1, 2]).all() and torch.equal(loaded["n"], torch.ones(2))
+    assert (
+        loaded["rng"][0] == "MT19937"
+        and (loaded["rng"][1] == [0, 1, 2]).all()
+        and torch.equal(loaded["n"], torch.ones(2))
+    )
     with pytest.raises(TypeError, match=r"checkpoint\['x'\] is a RunsCode"):
         checkpoint.save({"x": RunsCode()}, tmp_path / "d.pt")
 
@@ -74,16 +82,45 @@ def test_resume_keeps_the_recorded_settings_and_refuses_contradicting_ones(train
     with pytest.raises(checkpoint.ConfigError, match=r"rollout_length: the run has 4, given 8"):
         train("mappo", "4v2-calm", total_env_steps=192, resume=True, algo_overrides={"rollout_length": 8}, **common)
     with pytest.raises(checkpoint.ConfigError, match="scenario"):
-        train("mappo", "4v2-calm", total_env_steps=192, resume=True, scenario_overrides={"reward.w_track": 2.0}, **common)
-    summary = train("mappo", "4v2-calm", total_env_steps=192, resume=True, algo_overrides={"rollout_length": 4}, **common)
+        train(
+            "mappo", "4v2-calm", total_env_steps=192, resume=True, scenario_overrides={"reward.w_track": 2.0}, **common
+        )
+    summary = train(
+        "mappo", "4v2-calm", total_env_steps=192, resume=True, algo_overrides={"rollout_length": 4}, **common
+    )
     assert summary["env_steps"] == 192
 
 
 def test_train_resume_from_the_command_line_needs_only_the_run_directory(tmp_path, capsys):
     run = tmp_path / "run"
-    assert main(["train", "--algo", "mappo", "--preset", "4v2-calm", "--set", "reward.w_track=2.0", "--seed", "3",
-                 "--steps", "64", "--num-envs", "8", "--eval-episodes", "1", "--run-dir", str(run),
-                 "--algo-set", "rollout_length=4", "--trainer-set", "eval_interval=0"]) == 0
+    assert (
+        main(
+            [
+                "train",
+                "--algo",
+                "mappo",
+                "--preset",
+                "4v2-calm",
+                "--set",
+                "reward.w_track=2.0",
+                "--seed",
+                "3",
+                "--steps",
+                "64",
+                "--num-envs",
+                "8",
+                "--eval-episodes",
+                "1",
+                "--run-dir",
+                str(run),
+                "--algo-set",
+                "rollout_length=4",
+                "--trainer-set",
+                "eval_interval=0",
+            ]
+        )
+        == 0
+    )
     capsys.readouterr()
     assert main(["train", "--resume", "--run-dir", str(run), "--steps", "128"]) == 0
     assert '"env_steps": 128' in capsys.readouterr().out

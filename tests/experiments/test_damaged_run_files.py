@@ -22,6 +22,7 @@ def _without(key):
         data = json.loads(path.read_text())
         del data[key]
         path.write_text(json.dumps(data))
+
     return change
 
 
@@ -48,7 +49,9 @@ CASES = [
 
 
 @pytest.mark.parametrize("name, how, command, what", CASES, ids=[f"{c[0]} {c[1]} ({c[2][0]})" for c in CASES])
-def test_a_damaged_run_file_is_one_line_naming_it_and_what_to_do(trained_run, tmp_path, capsys, name, how, command, what):
+def test_a_damaged_run_file_is_one_line_naming_it_and_what_to_do(
+    trained_run, tmp_path, capsys, name, how, command, what
+):
     path = trained_run / name
     if how == "a bad line":
         path.write_text("garbage\n" + path.read_text())

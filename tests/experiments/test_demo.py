@@ -11,8 +11,9 @@ TINY = {"episode.max_steps": 20}
 def test_demo_trains_evaluates_against_the_references_and_writes_figures_and_replays(tmp_path):
     lines: list[str] = []
     out = tmp_path / "demo"
-    result = run_demo(out, steps=64, seeds=(0, 1), num_envs=4, episodes=2, scenario_overrides=TINY,
-                      progress=False, log=lines.append)
+    result = run_demo(
+        out, steps=64, seeds=(0, 1), num_envs=4, episodes=2, scenario_overrides=TINY, progress=False, log=lines.append
+    )
 
     for seed in (0, 1):
         record = read_json(out / "samarl" / "4v2-calm" / f"seed{seed}" / "eval_final.json")
@@ -22,14 +23,22 @@ def test_demo_trains_evaluates_against_the_references_and_writes_figures_and_rep
     header = result["table"].splitlines()[0]
     assert header == "| metric | SA-MARL | scripted | random |"
     assert len(result["table"].splitlines()) == 2 + 5
-    for name in ("replay.html", "replay_scripted.html", "convergence.png", "convergence.pdf",
-                 "report/results.md", "report/accuracy_polar.png", "report/snapshot_4v2.png"):
+    for name in (
+        "replay.html",
+        "replay_scripted.html",
+        "convergence.png",
+        "convergence.pdf",
+        "report/results.md",
+        "report/accuracy_polar.png",
+        "report/snapshot_4v2.png",
+    ):
         assert (out / name).stat().st_size > 0, name
     assert "<html" in (out / "replay.html").read_text()[:2000].lower()
 
     again: list[str] = []
-    run_demo(out, steps=64, seeds=(0, 1), num_envs=4, episodes=2, scenario_overrides=TINY,
-             progress=False, log=again.append)
+    run_demo(
+        out, steps=64, seeds=(0, 1), num_envs=4, episodes=2, scenario_overrides=TINY, progress=False, log=again.append
+    )
     assert sum(line.startswith("skip samarl/4v2-calm/seed") for line in again) == 2, again
 
 

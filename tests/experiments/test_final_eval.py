@@ -10,7 +10,11 @@ from samarl.cli import main
 from samarl.env.config import ConfigError
 from samarl.env.tracking_env import TrackingEnv
 from samarl.experiments.final_eval import (
-    FINAL_EVAL_SEED_OFFSET, check_eval_seed, evaluate_baseline, evaluate_run, final_eval_seed,
+    FINAL_EVAL_SEED_OFFSET,
+    check_eval_seed,
+    evaluate_baseline,
+    evaluate_run,
+    final_eval_seed,
 )
 from samarl.experiments.runs import read_scenario
 from samarl.experiments.train import EVAL_SEED_OFFSET
@@ -27,12 +31,27 @@ def test_eval_writes_the_documented_files_and_fields(trained_run, capsys):
     (trained_run / "trajectories.npz").unlink()
     assert main(["eval", str(trained_run), "--episodes", "3"]) == 0
     record = read(trained_run / "eval_final.json")
-    assert set(record) == {"policy", "scenario", "episodes", "seed", "checkpoint_env_steps", "trajectories",
-                           "metrics", "summary"}
+    assert set(record) == {
+        "policy",
+        "scenario",
+        "episodes",
+        "seed",
+        "checkpoint_env_steps",
+        "trajectories",
+        "metrics",
+        "summary",
+    }
     assert (record["policy"], record["scenario"], record["episodes"]) == ("mappo", "4v2-calm", 3)
     assert record["checkpoint_env_steps"] == 200 and record["trajectories"] is True
-    assert {"accuracy", "coverage", "distance_error_m", "min_spacing_m", "collisions", "delivery_ratio",
-            "bits_per_auv_s"} <= set(record["metrics"])
+    assert {
+        "accuracy",
+        "coverage",
+        "distance_error_m",
+        "min_spacing_m",
+        "collisions",
+        "delivery_ratio",
+        "bits_per_auv_s",
+    } <= set(record["metrics"])
     for name, values in record["metrics"].items():
         assert len(values) == 3
         s = record["summary"][name]
@@ -83,8 +102,24 @@ def test_no_trajectories_removes_the_recording_of_an_earlier_evaluation(trained_
 
 def test_the_scripted_baseline_is_written_in_the_same_format(tmp_path, trained_run):
     out = tmp_path / "scripted"
-    assert main(["eval", "--policy", "scripted", "--preset", "4v2-calm", "--set", "episode.max_steps=20",
-                 "--episodes", "2", "--out", str(out)]) == 0
+    assert (
+        main(
+            [
+                "eval",
+                "--policy",
+                "scripted",
+                "--preset",
+                "4v2-calm",
+                "--set",
+                "episode.max_steps=20",
+                "--episodes",
+                "2",
+                "--out",
+                str(out),
+            ]
+        )
+        == 0
+    )
     record = read(out / "eval_final.json")
     learned = read(trained_run / "eval_final.json")
     assert set(record) == set(learned) and set(record["metrics"]) == set(learned["metrics"])
@@ -95,8 +130,12 @@ def test_the_scripted_baseline_is_written_in_the_same_format(tmp_path, trained_r
 
 def test_a_baseline_on_a_run_uses_its_scenario_and_its_final_evaluation_worlds(tmp_path, trained_run):
     cfg = read_scenario(trained_run)
-    random_eval = evaluate_baseline("random", tmp_path / "random", cfg, episodes=2, seed=final_eval_seed(0), progress=False)
-    assert main(["eval", str(trained_run), "--policy", "random", "--episodes", "2", "--out", str(tmp_path / "cli")]) == 0
+    random_eval = evaluate_baseline(
+        "random", tmp_path / "random", cfg, episodes=2, seed=final_eval_seed(0), progress=False
+    )
+    assert (
+        main(["eval", str(trained_run), "--policy", "random", "--episodes", "2", "--out", str(tmp_path / "cli")]) == 0
+    )
     assert read(tmp_path / "cli" / "eval_final.json")["metrics"] == random_eval["metrics"]
     learned = np.load(trained_run / "trajectories.npz")["auv_pos"][0]
     assert np.array_equal(np.load(tmp_path / "random" / "trajectories.npz")["auv_pos"][0], learned)

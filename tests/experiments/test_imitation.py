@@ -10,7 +10,15 @@ import samarl
 from samarl.algos.registry import ALGORITHMS, make_algorithm
 from samarl.env.scripted import ScriptedController
 from samarl.experiments.imitation import (
-    ImitationConfig, _collect, _fit, actor_action, actor_only, check_finetune, finetune, imitate, imitation_loss,
+    ImitationConfig,
+    _collect,
+    _fit,
+    actor_action,
+    actor_only,
+    check_finetune,
+    finetune,
+    imitate,
+    imitation_loss,
 )
 
 
@@ -36,8 +44,18 @@ def test_an_unknown_actor_is_refused():
         actor_action(torch.nn.Linear(3, 3), torch.zeros(1, 2, 1))
 
 
-@pytest.mark.parametrize("field, value", [("rounds", 0), ("num_envs", 0), ("epochs", -1), ("lr", 0.0),
-                                          ("lr", float("nan")), ("critic_warmup_steps", -1), ("finetune_steps", -5)])
+@pytest.mark.parametrize(
+    "field, value",
+    [
+        ("rounds", 0),
+        ("num_envs", 0),
+        ("epochs", -1),
+        ("lr", 0.0),
+        ("lr", float("nan")),
+        ("critic_warmup_steps", -1),
+        ("finetune_steps", -5),
+    ],
+)
 def test_a_bad_setting_names_itself(field, value):
     with pytest.raises(ValueError, match=field):
         ImitationConfig(**{field: value})
@@ -59,7 +77,9 @@ def test_the_critic_phase_leaves_the_actor_and_the_second_phase_trains_it():
     """Phase 1 updates the critic with the actor's learning rate at 0; phase 2 updates both, and
     the configured learning rate is back afterwards."""
     env = samarl.make_env("4v2-calm", num_envs=4, seed=0, autoreset=True)
-    algo = make_algorithm("samarl_offpolicy", env.spec, {"buffer_size": 1_000, "batch_size": 32}, seed=0)  # updates from step 8
+    algo = make_algorithm(
+        "samarl_offpolicy", env.spec, {"buffer_size": 1_000, "batch_size": 32}, seed=0
+    )  # updates from step 8
     actor0 = {k: v.clone() for k, v in algo.actor.state_dict().items()}
     critic0 = {k: v.clone() for k, v in algo.critic.state_dict().items()}
 
@@ -88,8 +108,16 @@ def test_the_regression_fits_rows_it_did_not_see():
             return float(imitation_loss(algo.actor, held_obs, held_labels, env.n_agents))
 
     before = held_error()
-    _fit(algo.actor, torch.optim.Adam(algo.actor.parameters(), lr=1e-3), obs, labels, env.n_agents, epochs=8,
-         batch_size=256, generator=torch.Generator().manual_seed(0))
+    _fit(
+        algo.actor,
+        torch.optim.Adam(algo.actor.parameters(), lr=1e-3),
+        obs,
+        labels,
+        env.n_agents,
+        epochs=8,
+        batch_size=256,
+        generator=torch.Generator().manual_seed(0),
+    )
     assert held_error() < 0.5 * before
 
 
@@ -107,16 +135,19 @@ def test_samarls_actor_imitates_the_scripted_controller_on_4v2_calm():
     assert result["losses"][-1] < 0.01
 
 
-@pytest.mark.parametrize("argv, message", [
-    (["--set", "reward.w_trak=2"], "reward.w_trak: unknown key"),
-    (["--preset", "5v2"], "unknown preset '5v2'"),
-    (["--rounds", "0"], "rounds = 0 must be at least 1"),
-    (["--seeds", "0,a"], "comma-separated integers"),
-    (["--algo", "mappo", "--finetune-steps", "10"], "off-policy algorithms only, not 'mappo'"),
-    (["--algo-set", "actor_rl=1e-4"], "actor_rl"),
-    (["--updates-per-step", "0"], "updates_per_step = 0.0 must be a positive finite number"),
-    (["--algo", "dsbm", "--algo-set", "n_step=3"], "n_step"),
-])
+@pytest.mark.parametrize(
+    "argv, message",
+    [
+        (["--set", "reward.w_trak=2"], "reward.w_trak: unknown key"),
+        (["--preset", "5v2"], "unknown preset '5v2'"),
+        (["--rounds", "0"], "rounds = 0 must be at least 1"),
+        (["--seeds", "0,a"], "comma-separated integers"),
+        (["--algo", "mappo", "--finetune-steps", "10"], "off-policy algorithms only, not 'mappo'"),
+        (["--algo-set", "actor_rl=1e-4"], "actor_rl"),
+        (["--updates-per-step", "0"], "updates_per_step = 0.0 must be a positive finite number"),
+        (["--algo", "dsbm", "--algo-set", "n_step=3"], "n_step"),
+    ],
+)
 def test_the_command_refuses_bad_input_before_any_work(argv, message, capsys):
     from samarl.experiments.imitation import main
 
@@ -157,8 +188,11 @@ def test_the_critic_probe_counts_a_row_complete_only_with_its_horizon_ahead_or_a
     terminated[1, 0] = True
     truncated[5, 0] = True
     storage = {"reward": torch.ones(t * b, 1), "terminated": terminated.reshape(-1), "truncated": truncated.reshape(-1)}
-    algo = SimpleNamespace(buffer=SimpleNamespace(size=t * b, storage=storage), spec=SimpleNamespace(n_agents=1),
-                           config=SimpleNamespace(gamma=1.0, n_step=1))
+    algo = SimpleNamespace(
+        buffer=SimpleNamespace(size=t * b, storage=storage),
+        spec=SimpleNamespace(n_agents=1),
+        config=SimpleNamespace(gamma=1.0, n_step=1),
+    )
     returns, complete = probe.buffer_returns(algo, num_envs=b, cuts=[4 * b], horizon=3)
     returns, complete = returns.view(t, b), complete.view(t, b)
     # world 0: steps 0-1 end in a termination (2, 1 steps left: complete all the same); 2-3 at the cut

@@ -30,7 +30,9 @@ def test_a_ray_sweep_writes_the_same_runs_as_the_local_backend(ray_instance, loc
     out = tmp_path / "ray"
     result = sweep(tiny_grid(), out, backend="ray", progress=False, log=lambda line: None)
     assert [(o.run, o.status) for o in result.outcomes] == [
-        ("mappo/4v2-calm/seed0", "trained"), ("mappo/4v2-calm/seed1", "trained")]
+        ("mappo/4v2-calm/seed0", "trained"),
+        ("mappo/4v2-calm/seed1", "trained"),
+    ]
     assert ray_instance.is_initialized()  # the sweep used the instance it found and left it running
     layout = sorted(str(p.relative_to(out)) for p in out.rglob("*") if p.is_dir() and p.name != "tb")
     assert layout == sorted(str(p.relative_to(local)) for p in local.rglob("*") if p.is_dir() and p.name != "tb")

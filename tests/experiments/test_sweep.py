@@ -12,8 +12,17 @@ from samarl.experiments.train import train
 
 from tiny_runs import TINY, run_files, tiny_grid
 
-RUN_FILES = ["checkpoint.pt", "episodes.jsonl", "eval.jsonl", "eval_final.json", "progress.json", "run.json",
-             "scenario.json", "tb/<events>", "trajectories.npz"]
+RUN_FILES = [
+    "checkpoint.pt",
+    "episodes.jsonl",
+    "eval.jsonl",
+    "eval_final.json",
+    "progress.json",
+    "run.json",
+    "scenario.json",
+    "tb/<events>",
+    "trajectories.npz",
+]
 LEAVES = ["mappo/4v2-calm/seed0", "mappo/4v2-calm/seed1"]
 
 
@@ -33,7 +42,9 @@ def sweep_quietly(grid, out, **kw):
 def test_a_sweep_trains_and_evaluates_every_run_of_the_grid(local_sweep):
     out, result, _ = local_sweep
     assert [(o.run, o.status, o.env_steps) for o in result.outcomes] == [
-        ("mappo/4v2-calm/seed0", "trained", 200), ("mappo/4v2-calm/seed1", "trained", 200)]
+        ("mappo/4v2-calm/seed0", "trained", 200),
+        ("mappo/4v2-calm/seed1", "trained", 200),
+    ]
     assert leaves(out) == LEAVES
     for leaf in LEAVES:
         assert run_files(out / leaf) == RUN_FILES
@@ -73,9 +84,19 @@ def test_a_run_killed_midway_is_resumed_to_the_same_result(sweep_copy, local_swe
         if p.is_file():
             p.unlink()
     # The run as a kill after its checkpoint at 100 env steps leaves it (plus a half-written line).
-    train("mappo", "4v2-calm", seed=0, run_dir=leaf, total_env_steps=100, num_envs=2, eval_episodes=2,
-          scenario_overrides=TINY["scenario_set"], algo_overrides=TINY["algo_set"],
-          trainer_overrides=TINY["trainer_set"], progress=False)
+    train(
+        "mappo",
+        "4v2-calm",
+        seed=0,
+        run_dir=leaf,
+        total_env_steps=100,
+        num_envs=2,
+        eval_episodes=2,
+        scenario_overrides=TINY["scenario_set"],
+        algo_overrides=TINY["algo_set"],
+        trainer_overrides=TINY["trainer_set"],
+        progress=False,
+    )
     with open(leaf / "episodes.jsonl", "a") as fh:
         fh.write('{"env_step": 150, "epis')
     before = (leaf / "episodes.jsonl").read_text().splitlines()[:-1]
@@ -118,10 +139,36 @@ def test_a_failed_run_is_reported_and_the_sweep_goes_on(sweep_copy, capsys):
     for leaf in LEAVES:
         (sweep_copy / leaf / "eval_final.json").unlink()
     (sweep_copy / LEAVES[0] / "checkpoint.pt").write_bytes(b"not a checkpoint")
-    args = ["sweep", "--out", str(sweep_copy), "--algos", "mappo", "--presets", "4v2-calm", "--seeds", "0,1",
-            "--steps", "200", "--num-envs", "2", "--eval-episodes", "2", "--set", "episode.max_steps=20",
-            "--algo-set", "rollout_length=10", "--algo-set", "ppo_epochs=2", "--trainer-set", "eval_interval=0",
-            "--trainer-set", "checkpoint_interval=0", "--workers", "2", "--no-progress"]
+    args = [
+        "sweep",
+        "--out",
+        str(sweep_copy),
+        "--algos",
+        "mappo",
+        "--presets",
+        "4v2-calm",
+        "--seeds",
+        "0,1",
+        "--steps",
+        "200",
+        "--num-envs",
+        "2",
+        "--eval-episodes",
+        "2",
+        "--set",
+        "episode.max_steps=20",
+        "--algo-set",
+        "rollout_length=10",
+        "--algo-set",
+        "ppo_epochs=2",
+        "--trainer-set",
+        "eval_interval=0",
+        "--trainer-set",
+        "checkpoint_interval=0",
+        "--workers",
+        "2",
+        "--no-progress",
+    ]
     assert main(args) == 1
     out = capsys.readouterr().out
     assert "FAILED mappo/4v2-calm/seed0" in out and "Traceback" in out
@@ -143,24 +190,30 @@ def test_execute_run_reports_an_error_as_an_outcome(tmp_path):
 # ------------------------------------------------------------------ bad grids fail before any run
 
 
-@pytest.mark.parametrize("flags, message", [
-    (["--algos", "mappo,qmix"], "unknown algorithm 'qmix'; allowed: dsbm, maa3c, maac, maddpg, mappo, masac, matd3, samarl"),
-    (["--presets", "4v2-calm,5v5-calm"], "unknown preset '5v5-calm'; allowed: 4v2-calm"),
-    (["--seeds", ""], "the grid has no seeds"),
-    (["--seeds", "0,x"], "seed 'x' is not an integer"),
-    (["--seeds", "0,0"], "seeds lists 0 more than once"),
-    (["--seeds", "-1"], "seed -1 is outside 0 to 999999"),
-    (["--algos", ""], "the grid has no algorithms"),
-    (["--presets", "4v2,4v2-calm"], "presets '4v2' and '4v2-calm' are the same preset '4v2-calm'"),
-    (["--algo-set", "batch_size=64"], "invalid mappo configuration"),
-    (["--trainer-set", "warmup_steps=100"], "mappo learns on-policy and cannot start with random warm-up actions"),
-    (["--trainer-set", "num_envs=4"], "trainer_set may not set num_envs"),
-    (["--trainer-set", "eval_intervall=5"], "eval_intervall: unknown key"),
-    (["--steps", "0"], "steps = 0: Input should be greater than or equal to 1"),
-    (["--set", "episode.max_stepz=3"], "episode.max_stepz: unknown key"),
-    (["--workers", "0"], "workers must be at least 1, got 0"),
-    (["--address", "auto"], "--address 'auto' is for the ray backend"),
-])
+@pytest.mark.parametrize(
+    "flags, message",
+    [
+        (
+            ["--algos", "mappo,qmix"],
+            "unknown algorithm 'qmix'; allowed: dsbm, maa3c, maac, maddpg, mappo, masac, matd3, samarl",
+        ),
+        (["--presets", "4v2-calm,5v5-calm"], "unknown preset '5v5-calm'; allowed: 4v2-calm"),
+        (["--seeds", ""], "the grid has no seeds"),
+        (["--seeds", "0,x"], "seed 'x' is not an integer"),
+        (["--seeds", "0,0"], "seeds lists 0 more than once"),
+        (["--seeds", "-1"], "seed -1 is outside 0 to 999999"),
+        (["--algos", ""], "the grid has no algorithms"),
+        (["--presets", "4v2,4v2-calm"], "presets '4v2' and '4v2-calm' are the same preset '4v2-calm'"),
+        (["--algo-set", "batch_size=64"], "invalid mappo configuration"),
+        (["--trainer-set", "warmup_steps=100"], "mappo learns on-policy and cannot start with random warm-up actions"),
+        (["--trainer-set", "num_envs=4"], "trainer_set may not set num_envs"),
+        (["--trainer-set", "eval_intervall=5"], "eval_intervall: unknown key"),
+        (["--steps", "0"], "steps = 0: Input should be greater than or equal to 1"),
+        (["--set", "episode.max_stepz=3"], "episode.max_stepz: unknown key"),
+        (["--workers", "0"], "workers must be at least 1, got 0"),
+        (["--address", "auto"], "--address 'auto' is for the ray backend"),
+    ],
+)
 def test_a_bad_grid_fails_with_a_clear_message_before_any_run(tmp_path, capsys, flags, message):
     out = tmp_path / "sweep"
     base = {"--algos": "mappo", "--presets": "4v2-calm", "--seeds": "0", "--steps": "200"}
@@ -177,8 +230,8 @@ def test_a_grid_file_gives_the_grid_and_flags_replace_its_values(tmp_path):
     path.write_text(
         'algos = ["maddpg", "mappo"]\npresets = ["4v2-calm"]\nseeds = [0, 1, 2]\nsteps = 5000\n'
         '[set]\n"episode.max_steps" = 50\n'
-        '[per_algo.maddpg.algo_set]\nbatch_size = 64\n'
-        '[per_algo.maddpg.trainer_set]\nwarmup_steps = 100\n'
+        "[per_algo.maddpg.algo_set]\nbatch_size = 64\n"
+        "[per_algo.maddpg.trainer_set]\nwarmup_steps = 100\n"
     )
     grid = load_grid(path, seeds=parse_seeds("4"), scenario_set={"reward.w_track": 2.0})
     runs = plan_runs(grid, tmp_path / "sweep")
@@ -187,7 +240,9 @@ def test_a_grid_file_gives_the_grid_and_flags_replace_its_values(tmp_path):
     assert maddpg.algo_set == {"batch_size": 64} and maddpg.trainer_set == {"warmup_steps": 100}
     assert mappo.algo_set == {} and mappo.trainer_set == {}
     assert maddpg.scenario_set == {"episode": {"max_steps": 50}, "reward": {"w_track": 2.0}}
-    assert maddpg.steps == 5000 and maddpg.run_dir == str((tmp_path / "sweep" / "maddpg" / "4v2-calm" / "seed4").resolve())
+    assert maddpg.steps == 5000 and maddpg.run_dir == str(
+        (tmp_path / "sweep" / "maddpg" / "4v2-calm" / "seed4").resolve()
+    )
 
 
 def test_a_grid_file_with_an_unknown_key_names_it(tmp_path):
@@ -200,7 +255,9 @@ def test_a_grid_file_with_an_unknown_key_names_it(tmp_path):
 def test_an_unknown_key_inside_an_algorithms_overrides_lists_the_keys_allowed_there(tmp_path):
     path = tmp_path / "grid.toml"
     path.write_text('algos = ["maddpg"]\npresets = ["4v2"]\nseeds = [0]\n[per_algo.maddpg]\nalgoset = {}\n')
-    with pytest.raises(ConfigError, match=r"per_algo\.maddpg\.algoset: unknown key; allowed keys here: algo_set, trainer_set$"):
+    with pytest.raises(
+        ConfigError, match=r"per_algo\.maddpg\.algoset: unknown key; allowed keys here: algo_set, trainer_set$"
+    ):
         load_grid(path)
 
 
@@ -225,6 +282,9 @@ def test_a_run_in_progress_is_shown_with_its_steps_latest_accuracy_and_time_left
     progress = json.loads((out / "mappo" / "4v2-calm" / "seed0" / "progress.json").read_text())
     assert progress["env_steps"] == progress["total_env_steps"] == 200 and "accuracy_mean" in progress["last_eval"]
     line = progress_line(spec)
-    assert line.startswith("  mappo/4v2-calm/seed0: 200/200 env steps (100 %), accuracy ") and "min of training left" in line
+    assert (
+        line.startswith("  mappo/4v2-calm/seed0: 200/200 env steps (100 %), accuracy ")
+        and "min of training left" in line
+    )
     fresh = plan_runs(tiny_grid(), tmp_path / "new")[0]
     assert progress_line(fresh).endswith(": starting")

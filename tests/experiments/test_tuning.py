@@ -32,8 +32,14 @@ def test_decision_rule(finals, chosen):
 
 
 def test_sweep_writes_each_run_and_skips_it_when_rerun(tmp_path, monkeypatch):
-    tiny = {"env_steps": 200, "num_envs": 2, "warmup": 100, "updates_per_step": 1.0,
-            "eval_interval": 200, "eval_episodes": 2}
+    tiny = {
+        "env_steps": 200,
+        "num_envs": 2,
+        "warmup": 100,
+        "updates_per_step": 1.0,
+        "eval_interval": 200,
+        "eval_episodes": 2,
+    }
     cell = dataclasses.replace(tuning.GRID["maddpg"], protocol=tiny, fixed={"batch_size": 32})
     monkeypatch.setitem(tuning.GRID, "maddpg", cell)
     first = tuning.sweep(["maddpg"], (0,), tmp_path)["maddpg"]

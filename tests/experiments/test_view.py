@@ -39,7 +39,11 @@ def test_view_of_a_run_without_trajectories_evaluates_it_first(trained_run, caps
     assert main(["view", str(trained_run)]) == 0
     assert (trained_run / "replay_episode0.html").exists()
     after = json.loads((trained_run / "eval_final.json").read_text())
-    assert (after["episodes"], after["seed"], after["metrics"]) == (before["episodes"], before["seed"], before["metrics"])
+    assert (after["episodes"], after["seed"], after["metrics"]) == (
+        before["episodes"],
+        before["seed"],
+        before["metrics"],
+    )
     assert (trained_run / "trajectories.npz").exists()
 
 

@@ -36,6 +36,7 @@ def test_current_estimate_is_ground_minus_water_velocity():
 
 def test_noiseless_config_returns_the_truth():
     pos, vg, vw = _truth(10)
-    est = ego_estimate(pos, vg, vw, EgoMotionConfig(position_std_m=0.0, velocity_std_m_s=0.0),
-                       torch.Generator().manual_seed(3))
+    est = ego_estimate(
+        pos, vg, vw, EgoMotionConfig(position_std_m=0.0, velocity_std_m_s=0.0), torch.Generator().manual_seed(3)
+    )
     assert torch.equal(est.pos, pos) and torch.equal(est.current, vg - vw)

@@ -79,8 +79,9 @@ def test_interfered_preset_shortens_the_detection_curve():
 
 
 def test_bearing_and_elevation_follow_the_world_frame():
-    cfg = CALM.model_copy(update={"sigma_range_m": 0.0, "sigma_range_frac": 0.0, "sigma_bearing_deg": 0.0,
-                                  "sigma_elevation_deg": 0.0})
+    cfg = CALM.model_copy(
+        update={"sigma_range_m": 0.0, "sigma_range_frac": 0.0, "sigma_bearing_deg": 0.0, "sigma_elevation_deg": 0.0}
+    )
     obs = torch.tensor([[[10.0, 20.0, -30.0]]])  # [1, 1, 3]
     tgt = obs[:, 0:1] + torch.tensor([[[0.0, 50.0, 0.0], [-40.0, 0.0, 30.0]]])  # [1, 2, 3]: north; west and up
     det = active_sonar(obs, tgt, cfg, _gen())
@@ -114,8 +115,13 @@ def _errors(cfg: ActiveSonarConfig, n: int = 20000, r: float = 80.0, seed: int =
 
 def test_measurement_noise_std_matches_config():
     err = _errors(CALM)
-    expected = torch.tensor([CALM.sigma_range_m + CALM.sigma_range_frac * 80.0,
-                             math.radians(CALM.sigma_bearing_deg), math.radians(CALM.sigma_elevation_deg)])
+    expected = torch.tensor(
+        [
+            CALM.sigma_range_m + CALM.sigma_range_frac * 80.0,
+            math.radians(CALM.sigma_bearing_deg),
+            math.radians(CALM.sigma_elevation_deg),
+        ]
+    )
     torch.testing.assert_close(err.std(dim=1), expected, rtol=0.03, atol=0)
     assert (err.mean(dim=1).abs() <= 4 * expected / math.sqrt(err.shape[1])).all()
 

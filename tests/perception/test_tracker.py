@@ -72,8 +72,14 @@ def test_track_init_starts_only_masked_tracks_at_rest():
 def test_track_init_takes_a_full_measurement_covariance():
     g = _gen(1)
     R = _random_spd((B, N), 3, g)
-    new = track_init(TrackState.empty(B, N, dtype=torch.float64), torch.ones(B, N, dtype=torch.bool),
-                     torch.zeros(B, N, 3, dtype=torch.float64), 1.0, CFG, pos_cov=R)
+    new = track_init(
+        TrackState.empty(B, N, dtype=torch.float64),
+        torch.ones(B, N, dtype=torch.bool),
+        torch.zeros(B, N, 3, dtype=torch.float64),
+        1.0,
+        CFG,
+        pos_cov=R,
+    )
     torch.testing.assert_close(new.P[..., :3, :3], R)
     assert (new.P[..., :3, 3:] == 0).all()
 
@@ -221,8 +227,13 @@ def test_bearing_innovation_is_wrapped():
     pos = torch.tensor([[[-100.0, 1.0, 0.0]]], dtype=torch.float64)  # bearing just below +pi
     track = track_init(track, torch.ones(1, 1, dtype=torch.bool), pos, 20.0, CFG)
     measured = torch.tensor([[-math.pi + 0.005]], dtype=torch.float64)  # just past -pi: 0.015 rad away
-    new = kf_update_bearing(track, torch.zeros(1, 1, 3, dtype=torch.float64), measured, math.radians(1.0),
-                            torch.ones(1, 1, dtype=torch.bool))
+    new = kf_update_bearing(
+        track,
+        torch.zeros(1, 1, 3, dtype=torch.float64),
+        measured,
+        math.radians(1.0),
+        torch.ones(1, 1, dtype=torch.bool),
+    )
     assert (new.pos - track.pos).norm() < 3.0  # an unwrapped 2 pi innovation would throw it hundreds of metres
     assert new.pos[0, 0, 1] < track.pos[0, 0, 1]  # moved towards the measured bearing, south of the x axis
 
@@ -241,10 +252,10 @@ def test_bearing_update_matches_filterpy_ekf():
             ekf.x = track.x[b, n].numpy().reshape(6, 1).copy()
             ekf.P = track.P[b, n].numpy().copy()
 
-            def hx(x):
+            def hx(x, o=o):
                 return np.array([[math.atan2(x[1, 0] - o[1], x[0, 0] - o[0])]])
 
-            def jac(x):
+            def jac(x, o=o):
                 dx, dy = x[0, 0] - o[0], x[1, 0] - o[1]
                 rho2 = dx * dx + dy * dy
                 return np.array([[-dy / rho2, dx / rho2, 0, 0, 0, 0]])

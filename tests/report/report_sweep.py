@@ -6,8 +6,10 @@ from pathlib import Path
 
 ALGORITHMS = {
     # small batch and buffer, a short warm-up: updates run within the few hundred steps
-    "maddpg": ({"batch_size": 32, "buffer_size": 1_000, "hidden": [32, 32]},
-               {"warmup_steps": 40, "updates_per_step": 0.25}),
+    "maddpg": (
+        {"batch_size": 32, "buffer_size": 1_000, "hidden": [32, 32]},
+        {"warmup_steps": 40, "updates_per_step": 0.25},
+    ),
     "mappo": ({"rollout_length": 10, "ppo_epochs": 2, "hidden": [32, 32]}, {}),
 }
 PRESETS = ("4v2-calm", "4v2-interfered")
@@ -28,12 +30,26 @@ def build_sweep(root: Path) -> Path:
         for preset in PRESETS:
             for seed in SEEDS:
                 run_dir = root / algo / preset / f"seed{seed}"
-                train(algo, preset, seed=seed, run_dir=run_dir, total_env_steps=ENV_STEPS, num_envs=2,
-                      eval_episodes=EVAL_EPISODES, scenario_overrides=SCENARIO, algo_overrides=algo_overrides,
-                      trainer_overrides={"eval_interval": 0, "checkpoint_interval": 0, **trainer_overrides},
-                      progress=False)
+                train(
+                    algo,
+                    preset,
+                    seed=seed,
+                    run_dir=run_dir,
+                    total_env_steps=ENV_STEPS,
+                    num_envs=2,
+                    eval_episodes=EVAL_EPISODES,
+                    scenario_overrides=SCENARIO,
+                    algo_overrides=algo_overrides,
+                    trainer_overrides={"eval_interval": 0, "checkpoint_interval": 0, **trainer_overrides},
+                    progress=False,
+                )
                 evaluate_run(run_dir, episodes=EVAL_EPISODES, progress=False)
     for policy in ("scripted", "random"):
-        evaluate_baseline(policy, root / "_reference" / policy / "4v2-calm", resolve_config("4v2-calm", SCENARIO),
-                          episodes=EVAL_EPISODES, progress=False)
+        evaluate_baseline(
+            policy,
+            root / "_reference" / policy / "4v2-calm",
+            resolve_config("4v2-calm", SCENARIO),
+            episodes=EVAL_EPISODES,
+            progress=False,
+        )
     return root

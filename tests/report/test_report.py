@@ -71,7 +71,9 @@ def test_convergence_figure_has_the_six_scenario_panels(sweep_dir, monkeypatch, 
 
 
 def test_accuracy_table_has_a_row_per_algorithm_and_preset_with_the_mean_over_seeds(sweep_dir, report_dir):
-    rows = {(r["scenario"], r["policy"]): r for r in _table((report_dir / "results.md").read_text(), "Tracking accuracy")}
+    rows = {
+        (r["scenario"], r["policy"]): r for r in _table((report_dir / "results.md").read_text(), "Tracking accuracy")
+    }
     for algo in ALGORITHMS:
         for preset in PRESETS:
             row = rows[(preset, algo.upper())]
@@ -82,12 +84,19 @@ def test_accuracy_table_has_a_row_per_algorithm_and_preset_with_the_mean_over_se
 
 
 def test_other_metrics_table_holds_the_mean_over_seeds_of_each_metric(sweep_dir, report_dir):
-    rows = {(r["scenario"], r["policy"]): r for r in _table((report_dir / "results.md").read_text(), "Other metrics (SPEC §10)")}
+    rows = {
+        (r["scenario"], r["policy"]): r
+        for r in _table((report_dir / "results.md").read_text(), "Other metrics (SPEC §10)")
+    }
     for algo in ALGORITHMS:
         for preset in PRESETS:
             for metric, column, decimals in rep.METRICS[1:]:
                 cell = rows[(preset, algo.upper())][column]
-                assert cell.split(" ")[0] == f"{_seed_mean(sweep_dir, algo, preset, metric):.{decimals}f}", (algo, preset, metric)
+                assert cell.split(" ")[0] == f"{_seed_mean(sweep_dir, algo, preset, metric):.{decimals}f}", (
+                    algo,
+                    preset,
+                    metric,
+                )
 
 
 def test_results_json_holds_the_seed_means_and_their_t_interval(sweep_dir, report_dir):
@@ -99,7 +108,9 @@ def test_results_json_holds_the_seed_means_and_their_t_interval(sweep_dir, repor
                 entry = results[preset][algo][metric]
                 expected = mean_ci(per_seed)
                 assert entry["values"] == pytest.approx(per_seed)
-                assert (entry["mean"], entry["low"], entry["high"]) == pytest.approx((expected.mean, expected.low, expected.high))
+                assert (entry["mean"], entry["low"], entry["high"]) == pytest.approx(
+                    (expected.mean, expected.low, expected.high)
+                )
 
 
 def test_setup_table_reads_the_budget_from_the_run_files(sweep_dir, report_dir):
@@ -109,7 +120,9 @@ def test_setup_table_reads_the_budget_from_the_run_files(sweep_dir, report_dir):
         meta = json.loads((sweep_dir / r["algorithm"].lower() / r["scenario"] / "seed0" / "run.json").read_text())
         assert r["env-step budget"] == f"{meta['trainer']['total_env_steps']:,}"
         assert r["complete seeds"] == f"{len(SEEDS)} of {len(SEEDS)}"
-        episodes = len((sweep_dir / r["algorithm"].lower() / r["scenario"] / "seed0" / "episodes.jsonl").read_text().splitlines())
+        episodes = len(
+            (sweep_dir / r["algorithm"].lower() / r["scenario"] / "seed0" / "episodes.jsonl").read_text().splitlines()
+        )
         assert r["training episodes"] == str(episodes)
 
 
@@ -117,8 +130,17 @@ def test_incomplete_runs_missing_trajectories_and_wall_time_are_read_from_the_fi
     copy = tmp_path / "sweep"
     shutil.copytree(sweep_dir, copy, ignore=shutil.ignore_patterns("report", "tb", "checkpoint.pt", "trajectories.npz"))
     (copy / "mappo" / "4v2-calm" / "seed1" / "eval_final.json").unlink()
-    (copy / "sweep.json").write_text(json.dumps({"grid": {}, "runs": [
-        {"path": "maddpg/4v2-calm/seed0", "seconds": 120.0}, {"path": "maddpg/4v2-calm/seed1", "seconds": 180.0}]}))
+    (copy / "sweep.json").write_text(
+        json.dumps(
+            {
+                "grid": {},
+                "runs": [
+                    {"path": "maddpg/4v2-calm/seed0", "seconds": 120.0},
+                    {"path": "maddpg/4v2-calm/seed1", "seconds": 180.0},
+                ],
+            }
+        )
+    )
     written = rep.write_report(copy, tmp_path / "out")
     md = (tmp_path / "out" / "results.md").read_text()
     assert "`mappo/4v2-calm/seed1`" in md.split("## Figures")[0]
@@ -144,7 +166,9 @@ def test_a_missing_directory_is_an_error(tmp_path):
 
 def _one_run_copy(sweep_dir, tmp_path):
     run = tmp_path / "sweep" / "maddpg" / "4v2-calm" / "seed0"
-    shutil.copytree(sweep_dir / "maddpg" / "4v2-calm" / "seed0", run, ignore=shutil.ignore_patterns("tb", "checkpoint.pt"))
+    shutil.copytree(
+        sweep_dir / "maddpg" / "4v2-calm" / "seed0", run, ignore=shutil.ignore_patterns("tb", "checkpoint.pt")
+    )
     return tmp_path / "sweep", run
 
 

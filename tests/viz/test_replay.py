@@ -15,8 +15,10 @@ def _scene(T: int = 21, N: int = 4, M: int = 2) -> SceneData:
     """A hand-made world: flat seafloor, one sphere and one cylinder, targets moving east, AUVs
     circling them, every beacon heard."""
     t = np.arange(T, dtype=np.float64)[:, None]
-    target = np.stack([np.broadcast_to(-100 + 5 * t, (T, M)), np.broadcast_to(60.0 * np.arange(M), (T, M)),
-                       np.full((T, M), -40.0)], -1)
+    target = np.stack(
+        [np.broadcast_to(-100 + 5 * t, (T, M)), np.broadcast_to(60.0 * np.arange(M), (T, M)), np.full((T, M), -40.0)],
+        -1,
+    )
     assignment = np.tile(np.arange(N) % M, (T, 1))
     angle = 0.1 * t + 2 * np.pi * np.arange(N) / N
     auv = target[:, assignment[0]] + 30 * np.stack([np.cos(angle), np.sin(angle), np.zeros_like(angle)], -1)
@@ -26,7 +28,9 @@ def _scene(T: int = 21, N: int = 4, M: int = 2) -> SceneData:
         obstacle_center=np.array([[0.0, -150.0, -60.0], [150.0, 150.0, -50.0]]),
         obstacle_radius=np.array([20.0, 25.0]),
         obstacle_is_cylinder=np.array([False, True]),
-        auv_pos=auv, target_pos=target, assignment=assignment,
+        auv_pos=auv,
+        target_pos=target,
+        assignment=assignment,
         alive=np.ones((T, N), dtype=bool),
         ring_points=auv.copy(),
         topology=np.ones((T, N, N), dtype=bool),

@@ -20,15 +20,24 @@ from samarl.viz.replay import TARGET_COLORS, replay_figure, write_replay
 CHROMIUM = shutil.which("chromium")
 pytestmark = [
     pytest.mark.browser,
-    pytest.mark.skipif(CHROMIUM is None, reason="headless Chromium not installed (Debian: apt-get install -y chromium)"),
+    pytest.mark.skipif(
+        CHROMIUM is None, reason="headless Chromium not installed (Debian: apt-get install -y chromium)"
+    ),
 ]
 
 # Runs without a user profile, a GPU, or the network (root needs --no-sandbox); WebGL falls back
 # to SwiftShader, which newer Chromium only allows when asked.
 FLAGS = [
-    "--headless", "--no-sandbox", "--disable-gpu", "--enable-unsafe-swiftshader",
-    "--disable-background-networking", "--no-first-run", "--disable-component-update", "--disable-sync",
-    "--window-size=1200,800", "--virtual-time-budget=8000",
+    "--headless",
+    "--no-sandbox",
+    "--disable-gpu",
+    "--enable-unsafe-swiftshader",
+    "--disable-background-networking",
+    "--no-first-run",
+    "--disable-component-update",
+    "--disable-sync",
+    "--window-size=1200,800",
+    "--virtual-time-budget=8000",
 ]
 
 # Injected at the top of <head>: collects uncaught errors, rejected promises and console.error.
@@ -66,15 +75,19 @@ PROBE_TAIL = """<script>
 
 def _chromium(tmp_path, *args: str) -> subprocess.CompletedProcess:
     profile = tmp_path / "profile"
-    return subprocess.run([CHROMIUM, *FLAGS, f"--user-data-dir={profile}", *args],
-                          capture_output=True, text=True, timeout=180)
+    return subprocess.run(
+        [CHROMIUM, *FLAGS, f"--user-data-dir={profile}", *args], capture_output=True, text=True, timeout=180
+    )
 
 
 def _probe(tmp_path, html: str, last: str) -> tuple[dict, str]:
     """Open `html` with the probe; returns (the probe's report, the rendered DOM without scripts)."""
     page = tmp_path / "probed.html"
-    page.write_text(html.replace("<head>", "<head>" + PROBE_HEAD, 1)
-                    .replace("</body>", PROBE_TAIL.replace("LAST", last) + "</body>", 1))
+    page.write_text(
+        html.replace("<head>", "<head>" + PROBE_HEAD, 1).replace(
+            "</body>", PROBE_TAIL.replace("LAST", last) + "</body>", 1
+        )
+    )
     dom = _chromium(tmp_path, "--dump-dom", page.as_uri()).stdout
     # The plotly bundle inside <script> names every class it creates; only the rendered elements count.
     dom = re.sub(r"<script\b.*?</script>", "", dom, flags=re.DOTALL)

@@ -63,8 +63,9 @@ def test_pitch_stays_within_its_limit_under_max_torque():
         state, zero = _rest(), torch.zeros(1, 1)
         pitches = []
         for _ in range(200):
-            state = auv_step(state, zero + 20.0, zero, zero + sign * cfg.max_pitch_torque_n_m,
-                             torch.zeros(1, 1, 3), DT, cfg)
+            state = auv_step(
+                state, zero + 20.0, zero, zero + sign * cfg.max_pitch_torque_n_m, torch.zeros(1, 1, 3), DT, cfg
+            )
             pitches.append(state.pitch.item())
         assert max(abs(p) for p in pitches) <= limit + 1e-6
         assert abs(pitches[-1]) > 0.99 * limit
@@ -98,8 +99,15 @@ def test_auv_step_is_stable_with_large_inputs_at_the_substep():
     state = AUVState.at_rest(torch.zeros(64, 4, 3))
     for _ in range(500):
         rnd = lambda: torch.rand(64, 4, generator=gen) * 2 - 1  # noqa: E731
-        state = auv_step(state, rnd() * cfg.max_thrust_n, rnd() * cfg.max_yaw_torque_n_m,
-                         rnd() * cfg.max_pitch_torque_n_m, torch.zeros(64, 4, 3), DT, cfg)
+        state = auv_step(
+            state,
+            rnd() * cfg.max_thrust_n,
+            rnd() * cfg.max_yaw_torque_n_m,
+            rnd() * cfg.max_pitch_torque_n_m,
+            torch.zeros(64, 4, 3),
+            DT,
+            cfg,
+        )
     assert torch.isfinite(state.pos).all() and state.surge.abs().max() < cfg.max_speed_m_s + 0.2
 
 

@@ -21,15 +21,20 @@ def _world() -> tuple[Obstacles, Terrain]:
 
 
 # One vehicle per cause, and one in open water.
-POSITIONS = torch.tensor([[
-    [0.0, 0.0, -40.0], [1.2, 0.0, -40.0],  # hulls 1.2 m apart, radius 1 each
-    [100.0, 110.0, -50.0],  # inside the sphere
-    [-100.0, 10.0, -90.0],  # inside the cylinder, below its top
-    [50.0, 50.0, -139.5],  # 0.5 m above the 140 m seafloor
-    [305.0, 0.0, -40.0],  # beyond the east wall
-    [0.0, -200.0, 3.0],  # above the surface
-    [200.0, -200.0, -60.0],  # clear
-]])
+POSITIONS = torch.tensor(
+    [
+        [
+            [0.0, 0.0, -40.0],
+            [1.2, 0.0, -40.0],  # hulls 1.2 m apart, radius 1 each
+            [100.0, 110.0, -50.0],  # inside the sphere
+            [-100.0, 10.0, -90.0],  # inside the cylinder, below its top
+            [50.0, 50.0, -139.5],  # 0.5 m above the 140 m seafloor
+            [305.0, 0.0, -40.0],  # beyond the east wall
+            [0.0, -200.0, 3.0],  # above the surface
+            [200.0, -200.0, -60.0],  # clear
+        ]
+    ]
+)
 
 
 def test_each_kind_of_collision_is_detected():
@@ -86,9 +91,15 @@ def test_a_batch_resolves_each_world_as_if_it_were_alone():
     pos[:, :, 0] += torch.arange(1.0, 9.0) * 5.0
     for world, kind in enumerate(kinds):
         pos[world, kind] = POSITIONS[0, kind]  # ... but for one kind of contact per world
-    batch = lambda o: type(o)(**{  # noqa: E731
-        name: v.expand(len(kinds), *v.shape[1:]).clone() if isinstance(v, torch.Tensor) else v for name, v in vars(o).items()
-    })
+
+    def batch(o):
+        return type(o)(
+            **{
+                name: v.expand(len(kinds), *v.shape[1:]).clone() if isinstance(v, torch.Tensor) else v
+                for name, v in vars(o).items()
+            }
+        )
+
     obstacles, terrain = batch(obstacles), batch(terrain)
     obstacles.active[[0, 1, 3, 4]] = False
     terrain.heights[[0, 1, 2, 4]] = 200.0

@@ -13,8 +13,14 @@ def _current(seed: int = 0, num_envs: int = 1, **kw) -> OceanCurrent:
 
 
 def test_lamb_oseen_vortex_peaks_at_the_configured_speed_near_1_12_core_radii():
-    cur = _current(max_speed_m_s=0.0, mean_speed_m_s=0.0, vortex_count=1, vortex_peak_speed_m_s=0.6,
-                   vortex_core_radius_m=60.0, shear_per_100m=0.0)
+    cur = _current(
+        max_speed_m_s=0.0,
+        mean_speed_m_s=0.0,
+        vortex_count=1,
+        vortex_peak_speed_m_s=0.6,
+        vortex_core_radius_m=60.0,
+        shear_per_100m=0.0,
+    )
     r = torch.linspace(1.0, 300.0, 3000)
     pos = torch.zeros(1, r.numel(), 3)
     pos[0, :, :2] = cur.vortex_pos[0, 0] + torch.stack([r, torch.zeros_like(r)], dim=-1)

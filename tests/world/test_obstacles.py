@@ -25,12 +25,16 @@ def test_sphere_signed_distance_is_distance_to_its_surface():
 
 def test_cylinder_signed_distance_beside_above_over_the_rim_and_inside():
     cyl = _one([0.0, 0.0, -30.0], 10.0, cylinder=True)  # top at z = -30, down to the seafloor
-    pts = torch.tensor([[
-        [15.0, 0.0, -100.0],  # beside, far below the top: 5 m from the wall
-        [0.0, 0.0, -20.0],  # above the axis: 10 m above the top
-        [13.0, 0.0, -26.0],  # over the rim: 3 m out, 4 m up, 5 m from the edge
-        [0.0, 2.0, -50.0],  # inside: 8 m to the wall, 20 m to the top
-    ]])
+    pts = torch.tensor(
+        [
+            [
+                [15.0, 0.0, -100.0],  # beside, far below the top: 5 m from the wall
+                [0.0, 0.0, -20.0],  # above the axis: 10 m above the top
+                [13.0, 0.0, -26.0],  # over the rim: 3 m out, 4 m up, 5 m from the edge
+                [0.0, 2.0, -50.0],  # inside: 8 m to the wall, 20 m to the top
+            ]
+        ]
+    )
     sdf = cyl.signed_distance(pts)[0, :, 0]
     assert torch.allclose(sdf, torch.tensor([5.0, 10.0, 5.0, -8.0]))
 
@@ -107,8 +111,12 @@ def test_path_blocked_agrees_with_dense_sampling_of_the_signed_distance():
     g = torch.Generator().manual_seed(3)
     terrain = Terrain.sample(ArenaConfig(size_m=300.0), 4, g, "cpu")
     obs = Obstacles.sample(ObstacleConfig(count_min=6, count_max=6), terrain, 300.0, 4, g, "cpu")
-    a = (torch.rand(4, 200, 3, generator=g) - 0.5) * torch.tensor([300.0, 300.0, 0.0]) - torch.tensor([0, 0, 1.0]) * torch.rand(4, 200, 1, generator=g) * 110
-    b = (torch.rand(4, 200, 3, generator=g) - 0.5) * torch.tensor([300.0, 300.0, 0.0]) - torch.tensor([0, 0, 1.0]) * torch.rand(4, 200, 1, generator=g) * 110
+    a = (torch.rand(4, 200, 3, generator=g) - 0.5) * torch.tensor([300.0, 300.0, 0.0]) - torch.tensor(
+        [0, 0, 1.0]
+    ) * torch.rand(4, 200, 1, generator=g) * 110
+    b = (torch.rand(4, 200, 3, generator=g) - 0.5) * torch.tensor([300.0, 300.0, 0.0]) - torch.tensor(
+        [0, 0, 1.0]
+    ) * torch.rand(4, 200, 1, generator=g) * 110
     t = torch.linspace(0, 1, 801).view(1, 1, -1, 1)
     pts = (a.unsqueeze(2) + t * (b - a).unsqueeze(2)).reshape(4, -1, 3)
     inside = (obs.signed_distance(pts).amin(-1) < 0).view(4, 200, 801).any(-1)
@@ -126,11 +134,15 @@ def test_the_broad_phase_of_path_blocked_gives_exactly_the_exhaustive_test(one_s
     gen = torch.Generator().manual_seed(9)
     B, P, K = 6, 400, 12
     obstacles = Obstacles(
-        center=torch.rand(B, K, 3, generator=gen) * torch.tensor([600.0, 600.0, -100.0]) - torch.tensor([300.0, 300.0, 20.0]),
-        radius=15 + 25 * torch.rand(B, K, generator=gen), is_cylinder=torch.rand(B, K, generator=gen) < 0.5,
+        center=torch.rand(B, K, 3, generator=gen) * torch.tensor([600.0, 600.0, -100.0])
+        - torch.tensor([300.0, 300.0, 20.0]),
+        radius=15 + 25 * torch.rand(B, K, generator=gen),
+        is_cylinder=torch.rand(B, K, generator=gen) < 0.5,
         active=torch.rand(B, K, generator=gen) < 0.8,
     )
-    a = torch.rand(B, 1 if one_start else P, 3, generator=gen) * torch.tensor([600.0, 600.0, -150.0]) - torch.tensor([300.0, 300.0, 0.0])
+    a = torch.rand(B, 1 if one_start else P, 3, generator=gen) * torch.tensor([600.0, 600.0, -150.0]) - torch.tensor(
+        [300.0, 300.0, 0.0]
+    )
     b = torch.rand(B, P, 3, generator=gen) * torch.tensor([600.0, 600.0, -150.0]) - torch.tensor([300.0, 300.0, 0.0])
     b[:, :20] = a.expand(B, P, 3)[:, :20] + torch.tensor([0.0, 0.0, -30.0])  # vertical paths
     exact = obstacles.path_blocked_exact(a.expand(B, P, 3), b)

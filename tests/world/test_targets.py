@@ -18,8 +18,10 @@ def _flat_terrain(b: int = 1) -> Terrain:
 
 def _no_obstacles(b: int = 1) -> Obstacles:
     return Obstacles(
-        center=torch.zeros(b, 0, 3), radius=torch.zeros(b, 0),
-        is_cylinder=torch.zeros(b, 0, dtype=torch.bool), active=torch.zeros(b, 0, dtype=torch.bool),
+        center=torch.zeros(b, 0, 3),
+        radius=torch.zeros(b, 0),
+        is_cylinder=torch.zeros(b, 0, dtype=torch.bool),
+        active=torch.zeros(b, 0, dtype=torch.bool),
     )
 
 
@@ -43,8 +45,16 @@ def rollout():
         velocities.append(state.vel)
         headings.append(state.heading)
         evading.append(state.evading)
-    return dict(cfg=cfg, state=state, terrain=terrain, obstacles=obstacles, pos=torch.stack(positions),
-                vel=torch.stack(velocities), heading=torch.stack(headings), evading=torch.stack(evading))
+    return dict(
+        cfg=cfg,
+        state=state,
+        terrain=terrain,
+        obstacles=obstacles,
+        pos=torch.stack(positions),
+        vel=torch.stack(velocities),
+        heading=torch.stack(headings),
+        evading=torch.stack(evading),
+    )
 
 
 def test_targets_stay_inside_the_arena_and_below_the_surface(rollout):
@@ -153,11 +163,20 @@ def test_random_turn_target_changes_heading_and_depth_inside_its_band():
 
 def test_target_heading_for_a_cylinder_goes_round_it():
     obstacles = Obstacles(
-        center=torch.tensor([[[60.0, 2.0, -10.0]]]), radius=torch.tensor([[30.0]]),
-        is_cylinder=torch.tensor([[True]]), active=torch.tensor([[True]]),
+        center=torch.tensor([[[60.0, 2.0, -10.0]]]),
+        radius=torch.tensor([[30.0]]),
+        is_cylinder=torch.tensor([[True]]),
+        active=torch.tensor([[True]]),
     )
-    state, cfg = _single("random_turn", [-60.0, 0.0, -50.0], 0.0, speed_min_m_s=1.2, speed_max_m_s=1.2,
-                         turn_interval_min_s=1000.0, turn_interval_max_s=1000.0)
+    state, cfg = _single(
+        "random_turn",
+        [-60.0, 0.0, -50.0],
+        0.0,
+        speed_min_m_s=1.2,
+        speed_max_m_s=1.2,
+        turn_interval_min_s=1000.0,
+        turn_interval_max_s=1000.0,
+    )
     gen = torch.Generator().manual_seed(3)
     closest = float("inf")
     for _ in range(200):

@@ -65,7 +65,9 @@ class DSBMConfig(MAACConfig):
     importance_exponent: float = Field(0.4, ge=0.0, le=1.0, description="b of the importance weights (n P(j))^-b")
     priority_eps: float = Field(1e-3, gt=0.0, description="p_j = |delta_j| + eps: no row's chance is zero")
     progress_window: int = Field(20_000, ge=1, description="recorded env steps per learning-progress measurement")
-    min_progress: float = Field(0.01, description="relative reward gain per window below which replay turns prioritised")
+    min_progress: float = Field(
+        0.01, description="relative reward gain per window below which replay turns prioritised"
+    )
     # 3. early-phase reward reshaping
     shaping_weight: float = Field(1.0, ge=0.0, description="lambda_0, the shaping weight at the start")
     shaping_steps: int = Field(50_000, ge=0, description="T: env steps over which lambda falls linearly to 0")
@@ -147,7 +149,9 @@ class SwitchingResampler:
         self.previous_window_mean = mean
         self.window_reward, self.window_steps = 0.0, 0
 
-    def draw(self, buffer: ReplayBuffer, batch_size: int, generator: torch.Generator) -> tuple[torch.Tensor, torch.Tensor]:
+    def draw(
+        self, buffer: ReplayBuffer, batch_size: int, generator: torch.Generator
+    ) -> tuple[torch.Tensor, torch.Tensor]:
         """Rows [b] and their importance weights [b]."""
         if not self.prioritised:
             index = buffer.sample_indices(batch_size, generator)

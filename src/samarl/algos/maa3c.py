@@ -143,7 +143,9 @@ class SharedAdam(torch.optim.Adam):
 # ---------------------------------------------------------------------------- the loss (paper order)
 
 
-def n_step_returns(critic: MLP, rollout: dict[str, torch.Tensor], values: torch.Tensor, config: MAA3CConfig) -> torch.Tensor:
+def n_step_returns(
+    critic: MLP, rollout: dict[str, torch.Tensor], values: torch.Tensor, config: MAA3CConfig
+) -> torch.Tensor:
     """R_t = sum_{k=0}^{t_max - t - 1} gamma^k r_{t+k} + gamma^{t_max - t} V(x_{t_max})   (Mnih et al. 2016,
     Algorithm S3), cut at terminations and bootstrapped from the final state at truncations.
 
@@ -152,13 +154,15 @@ def n_step_returns(critic: MLP, rollout: dict[str, torch.Tensor], values: torch.
     with torch.no_grad():
         next_x = value_input(rollout["next_obs"], rollout["next_state"], config.value_input)
         next_values = critic.forward_agents(next_x).squeeze(-1)
-        _, returns = gae(rollout["reward"], values, next_values, rollout["terminated"], rollout["truncated"],
-                         config.gamma, lam=1.0)
+        _, returns = gae(
+            rollout["reward"], values, next_values, rollout["terminated"], rollout["truncated"], config.gamma, lam=1.0
+        )
     return returns
 
 
-def a3c_loss(actor: GaussianActor, critic: MLP, rollout: dict[str, torch.Tensor],
-             config: MAA3CConfig) -> tuple[torch.Tensor, dict[str, float]]:
+def a3c_loss(
+    actor: GaussianActor, critic: MLP, rollout: dict[str, torch.Tensor], config: MAA3CConfig
+) -> tuple[torch.Tensor, dict[str, float]]:
     """The loss of one worker's segment, averaged over its T * B * N agent rows:
 
         policy:  -log pi(u_t | o_t) (R_t - V(x_t)) - beta H(pi(. | o_t))     (advantage fixed)
@@ -212,8 +216,15 @@ def _reserve(counter: Any, steps: int, target: int) -> bool:
         return True
 
 
-def worker_main(setup: WorkerSetup, actor: GaussianActor, critic: nn.Module, optimizer: SharedAdam,
-                env_steps: Any, commands: Any, replies: Any) -> None:
+def worker_main(
+    setup: WorkerSetup,
+    actor: GaussianActor,
+    critic: nn.Module,
+    optimizer: SharedAdam,
+    env_steps: Any,
+    commands: Any,
+    replies: Any,
+) -> None:
     """One A3C worker (a separate process). Waits for a target step count, runs segments until the
     shared counter reaches it, replies with its statistics, and waits again; `None` ends it, and so
     does the end of the parent process."""
@@ -263,9 +274,19 @@ def worker_main(setup: WorkerSetup, actor: GaussianActor, critic: nn.Module, opt
                     sums[key] = sums.get(key, 0.0) + value
                 updates += 1
                 steps += segment_steps
-            replies.put({"rank": setup.rank, "pid": os.getpid(), "updates": updates, "env_steps": steps,
-                         "param_change": change, "started": started, "finished": time.time(),
-                         "sums": sums, "episodes": episodes})
+            replies.put(
+                {
+                    "rank": setup.rank,
+                    "pid": os.getpid(),
+                    "updates": updates,
+                    "env_steps": steps,
+                    "param_change": change,
+                    "started": started,
+                    "finished": time.time(),
+                    "sums": sums,
+                    "episodes": episodes,
+                }
+            )
     except BaseException:  # reported to the parent, which raises it
         replies.put({"rank": setup.rank, "error": traceback.format_exc()})
 
@@ -295,8 +316,15 @@ class MAA3C(AlgorithmBase):
     checkpointed = ("actor", "critic", "optimizer")
     config: MAA3CConfig
 
-    def __init__(self, spec: EnvSpec, config: MAA3CConfig, *, device: torch.device | str = "cpu", seed: int = 0,
-                 env_factory: EnvFactory | None = None) -> None:
+    def __init__(
+        self,
+        spec: EnvSpec,
+        config: MAA3CConfig,
+        *,
+        device: torch.device | str = "cpu",
+        seed: int = 0,
+        env_factory: EnvFactory | None = None,
+    ) -> None:
         if torch.device(device).type != "cpu":
             raise ValueError(f"MA-A3C shares its model between processes in CPU memory; device={device!r} is not cpu")
         super().__init__(spec, config, device=device, seed=seed)
@@ -304,8 +332,9 @@ class MAA3C(AlgorithmBase):
         c = config
         with seeded_init(self.init_seed):
             self.actor = GaussianActor(o + n, a, c.hidden, c.activation, c.layer_norm, c.initial_action_std)
-            self.critic = MLP(value_input_dim(spec, c.value_input), 1, c.hidden, c.activation, c.layer_norm,
-                              orthogonal_init=True)
+            self.critic = MLP(
+                value_input_dim(spec, c.value_input), 1, c.hidden, c.activation, c.layer_norm, orthogonal_init=True
+            )
         self.actor.share_memory()
         self.critic.share_memory()
         self.optimizer = SharedAdam([*self.actor.parameters(), *self.critic.parameters()], lr=c.lr, eps=c.adam_eps)
@@ -342,16 +371,27 @@ class MAA3C(AlgorithmBase):
         if self.processes:
             return
         if self.env_factory is None:
-            raise RuntimeError("MA-A3C's workers build their own environments: pass env_factory "
-                               "(a picklable callable, env_factory(seed=s) -> env) or train it with the Trainer")
+            raise RuntimeError(
+                "MA-A3C's workers build their own environments: pass env_factory "
+                "(a picklable callable, env_factory(seed=s) -> env) or train it with the Trainer"
+            )
         self._replies = self._context.Queue()
         for rank in range(self.num_workers):
-            setup = WorkerSetup(rank, self.spec, self.config, self.env_factory,
-                                env_seed=derive_seed(self.seed, 20, rank), noise_seed=derive_seed(self.seed, 21, rank))
+            setup = WorkerSetup(
+                rank,
+                self.spec,
+                self.config,
+                self.env_factory,
+                env_seed=derive_seed(self.seed, 20, rank),
+                noise_seed=derive_seed(self.seed, 21, rank),
+            )
             commands = self._context.SimpleQueue()
             process = self._context.Process(
-                target=worker_main, name=f"maa3c-worker-{rank}", daemon=True,
-                args=(setup, self.actor, self.critic, self.optimizer, self.env_steps, commands, self._replies))
+                target=worker_main,
+                name=f"maa3c-worker-{rank}",
+                daemon=True,
+                args=(setup, self.actor, self.critic, self.optimizer, self.env_steps, commands, self._replies),
+            )
             process.start()
             self.processes.append(process)
             self._commands.append(commands)
@@ -373,8 +413,11 @@ class MAA3C(AlgorithmBase):
                 dead = [p.name for p in self.processes if not p.is_alive()]
                 if dead or time.monotonic() > deadline:
                     self.close()
-                    raise RuntimeError(f"MA-A3C workers {dead} died" if dead else
-                                       f"no MA-A3C worker replied within {self.config.worker_timeout_s} s")
+                    raise RuntimeError(
+                        f"MA-A3C workers {dead} died"
+                        if dead
+                        else f"no MA-A3C worker replied within {self.config.worker_timeout_s} s"
+                    ) from None
         if "error" in reply:
             self.close()
             raise RuntimeError(f"MA-A3C worker {reply['rank']} failed:\n{reply['error']}")
@@ -397,8 +440,12 @@ class MAA3C(AlgorithmBase):
             for key, total in r["sums"].items():
                 metrics[key] = metrics.get(key, 0.0) + total / max(updates, 1)
         metrics["action_std"] = self.actor.log_std.exp().mean().item()
-        return Collected(env_steps=self.env_steps.value - start, updates=updates,
-                         episodes=[e for r in replies for e in r["episodes"]], metrics=metrics)
+        return Collected(
+            env_steps=self.env_steps.value - start,
+            updates=updates,
+            episodes=[e for r in replies for e in r["episodes"]],
+            metrics=metrics,
+        )
 
     def update(self) -> dict[str, float]:
         """`steps_per_update` environment steps of asynchronous training, on `env_factory`'s environments."""

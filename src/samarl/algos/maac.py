@@ -143,7 +143,9 @@ class MAAC(OffPolicyAlgorithm):
 
     # ------------------------------------------------------------------------ networks as math
 
-    def policy(self, actor: TanhGaussianPolicy, obs: torch.Tensor, deterministic: bool = False) -> tuple[torch.Tensor, torch.Tensor]:
+    def policy(
+        self, actor: TanhGaussianPolicy, obs: torch.Tensor, deterministic: bool = False
+    ) -> tuple[torch.Tensor, torch.Tensor]:
         """a_i ~ pi(. | o_i, e_i) for every agent: obs [B, N, O] -> (a [B, N, A], log pi [B, N])."""
         return actor(append_agent_id(obs), self.generator, deterministic)
 

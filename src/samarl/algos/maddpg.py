@@ -55,7 +55,9 @@ class MADDPG(OffPolicyAlgorithm):
     n_critics: ClassVar[int] = 1
     config: MADDPGConfig
 
-    def __init__(self, spec: EnvSpec, config: MADDPGConfig, *, device: torch.device | str = "cpu", seed: int = 0) -> None:
+    def __init__(
+        self, spec: EnvSpec, config: MADDPGConfig, *, device: torch.device | str = "cpu", seed: int = 0
+    ) -> None:
         super().__init__(spec, config, device=device, seed=seed)
         n, o, s, a = spec.n_agents, spec.obs_dim, spec.state_dim, spec.act_dim
         c = config
@@ -63,7 +65,9 @@ class MADDPG(OffPolicyAlgorithm):
             # mu(o_i, e_i): [B, N, O + N] -> [B, N, A]
             self.actor = DeterministicTanhPolicy(o + n, a, c.hidden, c.activation, c.layer_norm).to(self.device)
             # Q_k(x, a_1..a_N, e_i), k = 1..n_critics: [B, N, S + N*A + N] -> [n_critics, B, N, 1]
-            self.critic = EnsembleMLP(self.n_critics, s + n * a + n, 1, c.hidden, c.activation, c.layer_norm).to(self.device)
+            self.critic = EnsembleMLP(self.n_critics, s + n * a + n, 1, c.hidden, c.activation, c.layer_norm).to(
+                self.device
+            )
         self.actor_target = make_target(self.actor)
         self.critic_target = make_target(self.critic)
         self.actor_optim = torch.optim.Adam(self.actor.parameters(), lr=c.actor_lr)
@@ -75,7 +79,9 @@ class MADDPG(OffPolicyAlgorithm):
         """mu(o_i, e_i) for every agent: obs [B, N, O] -> actions [B, N, A]."""
         return actor(append_agent_id(obs))
 
-    def q_values(self, critic: EnsembleMLP, state: torch.Tensor, joint: torch.Tensor, members: slice = slice(None)) -> torch.Tensor:
+    def q_values(
+        self, critic: EnsembleMLP, state: torch.Tensor, joint: torch.Tensor, members: slice = slice(None)
+    ) -> torch.Tensor:
         """Q_k(x, joint_i, e_i): state [B, S], joint [B, N, N*A] -> [K, B, N] (K members selected)."""
         return critic.forward_shared(centralised_critic_input(state, joint), members).squeeze(-1)
 
@@ -137,12 +143,16 @@ class MADDPG(OffPolicyAlgorithm):
         metrics = {
             "critic_loss": critic_loss.item(),
             "q_mean": q.mean().item(),
-            "critic_grad_norm": optimizer_step(self.critic_optim, critic_loss, self.critic.parameters(), c.max_grad_norm),
+            "critic_grad_norm": optimizer_step(
+                self.critic_optim, critic_loss, self.critic.parameters(), c.max_grad_norm
+            ),
         }
         if self.actor_update_due():
             actor_loss = self.actor_loss(batch)
             metrics["actor_loss"] = actor_loss.item()
-            metrics["actor_grad_norm"] = optimizer_step(self.actor_optim, actor_loss, self.actor.parameters(), c.max_grad_norm)
+            metrics["actor_grad_norm"] = optimizer_step(
+                self.actor_optim, actor_loss, self.actor.parameters(), c.max_grad_norm
+            )
             # theta' <- tau theta + (1 - tau) theta'   (Lowe et al. 2017, Algorithm 1)
             soft_update(self.actor_target, self.actor, c.tau)
             soft_update(self.critic_target, self.critic, c.tau)

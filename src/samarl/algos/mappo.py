@@ -68,14 +68,17 @@ class MAPPO(OnPolicyAlgorithm):
     config_class: ClassVar[type[MAPPOConfig]] = MAPPOConfig
     config: MAPPOConfig
 
-    def __init__(self, spec: EnvSpec, config: MAPPOConfig, *, device: torch.device | str = "cpu", seed: int = 0) -> None:
+    def __init__(
+        self, spec: EnvSpec, config: MAPPOConfig, *, device: torch.device | str = "cpu", seed: int = 0
+    ) -> None:
         super().__init__(spec, config, device=device, seed=seed)
         c = config
         with seeded_init(self.init_seed):
             self.actor = self.build_actor()
             # V(x_i): [*, N, value_input_dim] -> [*, N, 1] (normalised units with value normalisation)
-            self.critic = MLP(value_input_dim(spec, c.value_input), 1, c.critic_hidden, c.activation,
-                              orthogonal_init=True).to(self.device)
+            self.critic = MLP(
+                value_input_dim(spec, c.value_input), 1, c.critic_hidden, c.activation, orthogonal_init=True
+            ).to(self.device)
         self.build_optimizers()
 
     def critic_input(self, obs, state):

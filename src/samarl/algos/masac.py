@@ -58,7 +58,9 @@ class MASAC(OffPolicyAlgorithm):
     checkpointed = ("actor", "critic", "critic_target", "temperature", "actor_optim", "critic_optim", "alpha_optim")
     config: MASACConfig
 
-    def __init__(self, spec: EnvSpec, config: MASACConfig, *, device: torch.device | str = "cpu", seed: int = 0) -> None:
+    def __init__(
+        self, spec: EnvSpec, config: MASACConfig, *, device: torch.device | str = "cpu", seed: int = 0
+    ) -> None:
         super().__init__(spec, config, device=device, seed=seed)
         n, o, s, a = spec.n_agents, spec.obs_dim, spec.state_dim, spec.act_dim
         c = config

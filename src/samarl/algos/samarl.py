@@ -75,7 +75,9 @@ from samarl.env.spec import EnvSpec
 
 class SAMARLConfig(OffPolicyConfig):
     # Update rule under the dual-path critic.
-    update_rule: Literal["td3", "sac"] = Field("sac", description="TD3-style (deterministic) or SAC-style (soft) updates")
+    update_rule: Literal["td3", "sac"] = Field(
+        "sac", description="TD3-style (deterministic) or SAC-style (soft) updates"
+    )
     # Step 1: state representation.
     latent_dim: int = Field(64, ge=1, description="size of z_i")
     encoder_hidden: tuple[int, ...] = Field((64,), min_length=1, description="hidden widths of the encoder MLP")
@@ -83,15 +85,20 @@ class SAMARLConfig(OffPolicyConfig):
     scene_identification: bool = Field(True, description="scene head on z_i; off: one scene head, w = fusion_weight")
     scene_loss_weight: float = Field(0.1, ge=0.0, description="weight of the auxiliary cross-entropy on scene labels")
     # Step 3: dual-path critics.
-    relational: bool = Field(True, description="attention over agents restricted by the topology; off: own (z_i, a_i) only")
+    relational: bool = Field(
+        True, description="attention over agents restricted by the topology; off: own (z_i, a_i) only"
+    )
     critic_dim: int = Field(32, ge=1, description="width of the (z, a) embedding and of the attention")
     n_heads: int = Field(4, ge=1, description="attention heads")
     critic_hidden: tuple[int, ...] = Field((64,), description="hidden widths of each critic head after the attention")
     # Step 4: dynamic fusion.
     fusion: Literal["dominant", "fixed", "learned"] = Field("dominant", description="how w is obtained")
-    fusion_weight: float = Field(0.5, ge=0.0, le=1.0, description="w for fusion = fixed, and without scene identification")
+    fusion_weight: float = Field(
+        0.5, ge=0.0, le=1.0, description="w for fusion = fixed, and without scene identification"
+    )
     fusion_weight_range: tuple[float, float] = Field(
-        (0.25, 0.75), description="fusion = dominant: w runs from the first value (uniform weights) to the second (one-hot)"
+        (0.25, 0.75),
+        description="fusion = dominant: w runs from the first value (uniform weights) to the second (one-hot)",
     )
     # TD3-style.
     exploration_noise: float = Field(0.1, ge=0.0, description="std of the Gaussian action noise (td3)")
@@ -125,7 +132,15 @@ class StateEncoder(nn.Module):
     the same function, but W_state x is computed once per environment instead of once per agent
     (the global state is most of the input: 385 of 457 numbers for 12v4)."""
 
-    def __init__(self, local_dim: int, state_dim: int, latent_dim: int, hidden: tuple[int, ...], activation: str, layer_norm: bool) -> None:
+    def __init__(
+        self,
+        local_dim: int,
+        state_dim: int,
+        latent_dim: int,
+        hidden: tuple[int, ...],
+        activation: str,
+        layer_norm: bool,
+    ) -> None:
         super().__init__()
         self.local = nn.Linear(local_dim, hidden[0], bias=False)
         self.state = nn.Linear(state_dim, hidden[0])
@@ -156,7 +171,9 @@ class DualPathCritic(nn.Module):
         c, n = config, spec.n_agents
         self.n_scene_heads, self.relational = n_scene_heads, c.relational
         # Step 1: [o_i, e_i, x] -> z_i
-        self.encoder = StateEncoder(spec.obs_dim + n, spec.state_dim, c.latent_dim, c.encoder_hidden, c.activation, c.layer_norm)
+        self.encoder = StateEncoder(
+            spec.obs_dim + n, spec.state_dim, c.latent_dim, c.encoder_hidden, c.activation, c.layer_norm
+        )
         # Step 2: z_i -> logits of (a_0, ..., a_{K-1})
         self.scene_head = nn.Linear(c.latent_dim, n_scene_heads) if identify else None
         # Step 3: four members over (z_i, a_i)
@@ -200,7 +217,9 @@ class SAMARL(OffPolicyAlgorithm):
     config_class: ClassVar[type[SAMARLConfig]] = SAMARLConfig
     config: SAMARLConfig
 
-    def __init__(self, spec: EnvSpec, config: SAMARLConfig, *, device: torch.device | str = "cpu", seed: int = 0) -> None:
+    def __init__(
+        self, spec: EnvSpec, config: SAMARLConfig, *, device: torch.device | str = "cpu", seed: int = 0
+    ) -> None:
         super().__init__(spec, config, device=device, seed=seed)
         c, n, o, a = config, spec.n_agents, spec.obs_dim, spec.act_dim
         # Scene identification needs labels to learn from and more than one scene to choose between;
@@ -240,7 +259,9 @@ class SAMARL(OffPolicyAlgorithm):
 
     # ------------------------------------------------------------------------ networks as math
 
-    def policy(self, actor: nn.Module, obs: torch.Tensor, deterministic: bool = False) -> tuple[torch.Tensor, torch.Tensor | None]:
+    def policy(
+        self, actor: nn.Module, obs: torch.Tensor, deterministic: bool = False
+    ) -> tuple[torch.Tensor, torch.Tensor | None]:
         """The shared actor on every agent's local observation: obs [B, N, O] ->
         (a [B, N, A], log pi(a_i | o_i) [B, N] for SAC, None for TD3)."""
         x = append_agent_id(obs)
@@ -326,7 +347,9 @@ class SAMARL(OffPolicyAlgorithm):
         next_actions, next_log_prob = self.target_actions(batch.next_obs)
         z_next = self.critic_target.represent(batch.next_obs, batch.next_state)
         scene_next = self.scene_weights(self.critic_target, z_next).argmax(dim=-1)  # [B, N]
-        q_scene, q_general = read_paths(self.critic_target.values(z_next, next_actions, batch.next_topology), scene_next)
+        q_scene, q_general = read_paths(
+            self.critic_target.values(z_next, next_actions, batch.next_topology), scene_next
+        )
         v_scene, v_general = q_scene.min(dim=0).values, q_general.min(dim=0).values  # [B, N]
         if self.sac:
             entropy_bonus = -self.alpha() * next_log_prob
@@ -345,7 +368,9 @@ class SAMARL(OffPolicyAlgorithm):
         logits = self.critic.identify_scene(z)
         scene = self.scene_weights(self.critic, z).argmax(dim=-1).detach()  # [B, N]
         q_scene, q_general = read_paths(self.critic.values(z, batch.actions, batch.topology), scene)  # [2, B, N] each
-        td_loss = ((q_scene - y_scene) ** 2).mean(dim=(1, 2)).sum() + ((q_general - y_general) ** 2).mean(dim=(1, 2)).sum()
+        td_loss = ((q_scene - y_scene) ** 2).mean(dim=(1, 2)).sum() + ((q_general - y_general) ** 2).mean(
+            dim=(1, 2)
+        ).sum()
         scene_loss = self.scene_identification_loss(logits, batch.scene)
         metrics = {
             "critic_td_loss": td_loss.item(),
@@ -400,14 +425,18 @@ class SAMARL(OffPolicyAlgorithm):
         batch = self.sample()
         critic_loss, metrics = self.critic_loss(batch)
         metrics["critic_loss"] = critic_loss.item()
-        metrics["critic_grad_norm"] = optimizer_step(self.critic_optim, critic_loss, self.critic.parameters(), c.max_grad_norm)
+        metrics["critic_grad_norm"] = optimizer_step(
+            self.critic_optim, critic_loss, self.critic.parameters(), c.max_grad_norm
+        )
         if self.actor_update_due():
             actor_loss, w, log_prob = self.actor_loss(batch)
             metrics["actor_loss"] = actor_loss.item()
             metrics["fusion_weight_mean"] = w.mean().item()
             if self.fusion_gate is not None:
                 self.fusion_optim.zero_grad(set_to_none=True)
-            metrics["actor_grad_norm"] = optimizer_step(self.actor_optim, actor_loss, self.actor.parameters(), c.max_grad_norm)
+            metrics["actor_grad_norm"] = optimizer_step(
+                self.actor_optim, actor_loss, self.actor.parameters(), c.max_grad_norm
+            )
             if self.fusion_gate is not None:
                 self.fusion_optim.step()
             if self.sac:

@@ -56,9 +56,13 @@ class SAMARLPPOConfig(OnPolicyConfig):
     critic_hidden: tuple[int, ...] = Field((128,), description="hidden widths of each value head after z_i")
     # Step 4: dynamic fusion.
     fusion: Literal["dominant", "fixed"] = Field("dominant", description="how w is obtained")
-    fusion_weight: float = Field(0.5, ge=0.0, le=1.0, description="w for fusion = fixed, and without scene identification")
+    fusion_weight: float = Field(
+        0.5, ge=0.0, le=1.0, description="w for fusion = fixed, and without scene identification"
+    )
     fusion_weight_range: tuple[float, float] = Field(
-        (0.25, 0.75), description="fusion = dominant: w runs from the first value (uniform weights) to the second (one-hot)")
+        (0.25, 0.75),
+        description="fusion = dominant: w runs from the first value (uniform weights) to the second (one-hot)",
+    )
 
     @model_validator(mode="after")
     def _check(self) -> "SAMARLPPOConfig":
@@ -77,7 +81,8 @@ class SceneAdaptiveCritic(nn.Module):
         super().__init__()
         self.encoder = nn.Sequential(
             MLP(in_dim, c.latent_dim, c.encoder_hidden, c.activation, orthogonal_init=True),
-            activation_module(c.activation))
+            activation_module(c.activation),
+        )
         self.attention = RelationalEncoder(c.latent_dim, c.n_heads) if c.relational else None
         self.scene_head = nn.Linear(c.latent_dim, n_scenes) if n_scenes else None
         self.scene_value = MLP(c.latent_dim, max(n_scenes, 1), c.critic_hidden, c.activation, orthogonal_init=True)
@@ -111,7 +116,9 @@ class SAMARLPPO(OnPolicyAlgorithm):
     checkpointed = OnPolicyAlgorithm.checkpointed
     config: SAMARLPPOConfig
 
-    def __init__(self, spec: EnvSpec, config: SAMARLPPOConfig, *, device: torch.device | str = "cpu", seed: int = 0) -> None:
+    def __init__(
+        self, spec: EnvSpec, config: SAMARLPPOConfig, *, device: torch.device | str = "cpu", seed: int = 0
+    ) -> None:
         super().__init__(spec, config, device=device, seed=seed)
         self.identify = config.scene_identification and spec.n_scenes > 0
         with seeded_init(self.init_seed):

@@ -53,7 +53,13 @@ from samarl.comms.beacons import BeaconType, bit_length
 from samarl.comms.channel import GilbertElliottState, sample_delivery, sound_speed_m_s, step_two_state, two_state_rates
 from samarl.comms.config import ChannelConfig, NetworkConfig
 from samarl.comms.network import (
-    HeadView, Network, NetworkInput, NetworkOutput, cluster_of_agents, cluster_of_targets, naive_broadcast_bits,
+    HeadView,
+    Network,
+    NetworkInput,
+    NetworkOutput,
+    cluster_of_agents,
+    cluster_of_targets,
+    naive_broadcast_bits,
 )
 from samarl.comms.roles import HEAD, elect_heads, expected_delivery, follower_rank, link_quality_degree, role_of_agents
 from samarl.comms.schedule import Schedule, ScheduleError, aloha_start_times, build_schedule
@@ -76,7 +82,14 @@ OVERHEARD = 3
 
 # Loc_Reply content, one row per packet: AUV_state, Instant_reward, Error_flag, detection.
 _R_POS, _R_VEL, _R_REWARD, _R_FLAGS, _R_VALID, _R_TARGET, _R_INFO, _R_Z = (
-    slice(0, 3), slice(3, 6), 6, 7, 8, 9, slice(10, 19), slice(19, 22)
+    slice(0, 3),
+    slice(3, 6),
+    6,
+    7,
+    8,
+    9,
+    slice(10, 19),
+    slice(19, 22),
 )
 REPLY_WIDTH = 22
 # Loc_Request content per member: Local_task (target, ring slot, group), the target's estimate
@@ -213,8 +226,11 @@ class AcousticNetwork(Network):
         # with loss is compared with the nominal one on paired worlds. Seeded by `reseed`.
         self.loss_generator = torch.Generator(device=generator.device) if cfg.loss.active else None
         # Deaf spells step once per policy step: a spell of L cycles lasts L * cycle / dt steps.
-        self._deaf_rates = (two_state_rates(cfg.loss.burst, max(cfg.loss.burst_mean_cycles * self.cycle / self.dt, 1.0))
-                            if cfg.loss.burst > 0.0 else None)
+        self._deaf_rates = (
+            two_state_rates(cfg.loss.burst, max(cfg.loss.burst_mean_cycles * self.cycle / self.dt, 1.0))
+            if cfg.loss.burst > 0.0
+            else None
+        )
         N, C = n_agents, self.n_clusters
         self.R, self.usv = N + 1, N
         self.usv_pos = torch.tensor(cfg.usv_position_m, dtype=torch.float32, device=dev)  # [3]
@@ -239,7 +255,12 @@ class AcousticNetwork(Network):
         bits = torch.zeros(C, S_c)
         for c, sched in enumerate(self.schedules):  # once, at construction
             for i, slot in enumerate(sched.slots):
-                kind[c, i], start[c, i], airtime[c, i], bits[c, i] = int(slot.beacon), slot.start_s, slot.airtime_s, slot.bits
+                kind[c, i], start[c, i], airtime[c, i], bits[c, i] = (
+                    int(slot.beacon),
+                    slot.start_s,
+                    slot.airtime_s,
+                    slot.bits,
+                )
                 rank[c, i] = -1 if slot.follower is None else slot.follower
         self.slot_kind = kind.flatten().to(dev)  # [S] BeaconType code, 0 for padding
         self.slot_rank = rank.flatten().to(dev)  # [S] follower rank of a Loc_Reply slot
@@ -250,10 +271,12 @@ class AcousticNetwork(Network):
         self.slot_valid = self.slot_kind > 0
         index = torch.arange(S_c, device=dev)
         others = index.unsqueeze(0).expand(S_c, S_c)[~torch.eye(S_c, dtype=torch.bool, device=dev)].view(S_c, S_c - 1)
-        self.partners = (self.slot_cluster.unsqueeze(-1) * S_c + others.repeat(C, 1))  # [S, S_c - 1] same band
+        self.partners = self.slot_cluster.unsqueeze(-1) * S_c + others.repeat(C, 1)  # [S, S_c - 1] same band
         first_of = lambda code: (kind == code).float().argmax(1).to(dev) + torch.arange(C, device=dev) * S_c  # noqa: E731
         self.glo_request_slot, self.loc_request_slot, self.glo_reply_slot = (
-            first_of(GLO_REQUEST), first_of(LOC_REQUEST), first_of(GLO_REPLY)
+            first_of(GLO_REQUEST),
+            first_of(LOC_REQUEST),
+            first_of(GLO_REPLY),
         )  # [C] each
         reply_slot = torch.full((C, max(self.P - 1, 1)), -1, dtype=torch.long)
         for c, sched in enumerate(self.schedules):
@@ -278,7 +301,9 @@ class AcousticNetwork(Network):
         self._agent_index = torch.arange(N, device=dev)  # [N]
         self._envs = torch.arange(num_envs, device=dev).unsqueeze(-1)  # [B, 1]
         self._nb_row = self._envs * (N * N) + self._agent_index  # [B, N] row (world, node 0, AUV) of [B * N * N]
-        self._fix_row = self._envs * (N * n_targets) + torch.arange(n_targets, device=dev)  # [B, M] (world, AUV 0, target)
+        self._fix_row = self._envs * (N * n_targets) + torch.arange(
+            n_targets, device=dev
+        )  # [B, M] (world, AUV 0, target)
         self.state = self._blank(num_envs)
 
     # ------------------------------------------------------------------ state
@@ -305,15 +330,37 @@ class AcousticNetwork(Network):
         long = lambda *shape: torch.zeros(*shape, dtype=torch.long, device=dev)  # noqa: E731
         boolean = lambda *shape: torch.zeros(*shape, dtype=torch.bool, device=dev)  # noqa: E731
         return AcousticState(
-            last_time_s=torch.full((k,), -math.inf, device=dev), cycle_index=long(k), occ_start_s=f(k, S, 3),
-            head=long(k, C), known_head=long(k, N), head_heard_s=f(k, N), presumed=boolean(k, N),
-            own_pos=f(k, N, 3), nb_pos=f(k, N, N, 3), nb_vel=f(k, N, N, 3), nb_stamp_s=f(k, N, N),
-            nb_known=boolean(k, N, N), task_target=long(k, N), task_slot=long(k, N), task_group=long(k, N),
-            task_est=f(k, N, 8), task_phase=f(k, N), fix_pos=f(k, N, M, 3), fix_var=f(k, N, M),
-            fix_stamp_s=torch.full((k, N, M), -math.inf, device=dev), ge=GilbertElliottState(bad=boolean(k, R, R)),
-            buf_delivered=boolean(k, S, R), buf_complete_s=f(k, S, R), buf_send_s=f(k, S), buf_sender=long(k, S),
-            buf_reply=f(k, S, REPLY_WIDTH), buf_task=f(k, C, self.P, TASK_WIDTH), tally=f(k, len(LINK_CLASSES), len(TALLY_COLUMNS)),
-            link_tries=f(k, R, R), link_delivered=f(k, R, R), bits_total=f(k, R),
+            last_time_s=torch.full((k,), -math.inf, device=dev),
+            cycle_index=long(k),
+            occ_start_s=f(k, S, 3),
+            head=long(k, C),
+            known_head=long(k, N),
+            head_heard_s=f(k, N),
+            presumed=boolean(k, N),
+            own_pos=f(k, N, 3),
+            nb_pos=f(k, N, N, 3),
+            nb_vel=f(k, N, N, 3),
+            nb_stamp_s=f(k, N, N),
+            nb_known=boolean(k, N, N),
+            task_target=long(k, N),
+            task_slot=long(k, N),
+            task_group=long(k, N),
+            task_est=f(k, N, 8),
+            task_phase=f(k, N),
+            fix_pos=f(k, N, M, 3),
+            fix_var=f(k, N, M),
+            fix_stamp_s=torch.full((k, N, M), -math.inf, device=dev),
+            ge=GilbertElliottState(bad=boolean(k, R, R)),
+            buf_delivered=boolean(k, S, R),
+            buf_complete_s=f(k, S, R),
+            buf_send_s=f(k, S),
+            buf_sender=long(k, S),
+            buf_reply=f(k, S, REPLY_WIDTH),
+            buf_task=f(k, C, self.P, TASK_WIDTH),
+            tally=f(k, len(LINK_CLASSES), len(TALLY_COLUMNS)),
+            link_tries=f(k, R, R),
+            link_delivered=f(k, R, R),
+            bits_total=f(k, R),
             deaf=boolean(k, R) if self._deaf_rates is not None else None,
         )
 
@@ -379,7 +426,9 @@ class AcousticNetwork(Network):
         old = st.head[env_ids]  # [k, C]
         candidate = inp.alive[env_ids]
         if not launch:  # the silent head stands down
-            candidate = candidate & ~((old[:, self.cluster] == torch.arange(N, device=self.device)) & need[:, self.cluster])
+            candidate = candidate & ~(
+                (old[:, self.cluster] == torch.arange(N, device=self.device)) & need[:, self.cluster]
+            )
         new = elect_heads(degree, candidate, self.cluster, self.n_clusters)
         st.head[env_ids] = torch.where(need, new, old)
         # The new head gets silence_cycles cycles before its own silence counts.
@@ -449,7 +498,9 @@ class AcousticNetwork(Network):
     # ------------------------------------------------------------------ content
     def _estimates(self, inp: NetworkInput) -> torch.Tensor:
         """The heads' fused estimate of every target as the codec delivers it, [B, M, 8]."""
-        pos, vel, std, age = qz.quantize_target_estimate(inp.head_est_pos, inp.head_est_vel, inp.head_est_std, inp.head_est_age_s)
+        pos, vel, std, age = qz.quantize_target_estimate(
+            inp.head_est_pos, inp.head_est_vel, inp.head_est_std, inp.head_est_age_s
+        )
         return torch.cat([pos, vel, std.unsqueeze(-1), age.unsqueeze(-1)], -1)
 
     def _contents(self, inp: NetworkInput) -> tuple[torch.Tensor, torch.Tensor]:
@@ -459,11 +510,19 @@ class AcousticNetwork(Network):
         B, N = inp.alive.shape
         pos_q, vel_q = qz.quantize_auv_state(inp.pos_est, inp.vel_est)
         z_q = pos_q + qz.quantize_detection_offset(inp.det_rel_pos)  # the receiver's measured target position
-        reply = torch.cat([
-            pos_q, vel_q, qz.quantize_instant_reward(inp.instant_reward).unsqueeze(-1),
-            inp.error_flags.float().unsqueeze(-1), inp.det_valid.float().unsqueeze(-1),
-            inp.det_target.float().unsqueeze(-1), inp.det_info.flatten(-2), z_q,
-        ], -1)
+        reply = torch.cat(
+            [
+                pos_q,
+                vel_q,
+                qz.quantize_instant_reward(inp.instant_reward).unsqueeze(-1),
+                inp.error_flags.float().unsqueeze(-1),
+                inp.det_valid.float().unsqueeze(-1),
+                inp.det_target.float().unsqueeze(-1),
+                inp.det_info.flatten(-2),
+                z_q,
+            ],
+            -1,
+        )
         C, P = self.n_clusters, self.P
         flat = self.members.flatten()  # [C * P]
         target = inp.head_assignment.index_select(1, flat).clamp(min=0)  # [B, C * P]
@@ -471,10 +530,16 @@ class AcousticNetwork(Network):
         row = (self._envs * M + target).view(-1)  # (world, target) in [B * M] of every member (B = num_envs)
         est = self._estimates(inp).reshape(B * M, 8).index_select(0, row).view(B, C * P, 8)
         phase = qz.quantize_ring_phase(inp.head_ring_phase).reshape(-1).index_select(0, row).view(B, C * P)
-        task = torch.cat([
-            target.float().unsqueeze(-1), inp.head_ring_slot.index_select(1, flat).float().unsqueeze(-1),
-            inp.head_ring_group.index_select(1, flat).float().unsqueeze(-1), est, phase.unsqueeze(-1),
-        ], -1)
+        task = torch.cat(
+            [
+                target.float().unsqueeze(-1),
+                inp.head_ring_slot.index_select(1, flat).float().unsqueeze(-1),
+                inp.head_ring_group.index_select(1, flat).float().unsqueeze(-1),
+                est,
+                phase.unsqueeze(-1),
+            ],
+            -1,
+        )
         return reply, task.view(B, C, P, TASK_WIDTH)
 
     # ------------------------------------------------------------------ one step
@@ -486,7 +551,9 @@ class AcousticNetwork(Network):
         st.last_time_s = torch.where(advance, t, st.last_time_s)
         st.own_pos = torch.where(advance.view(B, 1, 1), inp.pos_est, st.own_pos)
         if st.deaf is not None:
-            st.deaf = torch.where(advance.unsqueeze(-1), step_two_state(st.deaf, *self._deaf_rates, self.loss_generator), st.deaf)
+            st.deaf = torch.where(
+                advance.unsqueeze(-1), step_two_state(st.deaf, *self._deaf_rates, self.loss_generator), st.deaf
+            )
         elected = self._check_heads(inp, t, advance)
 
         # The cycles: roll the slot starts when a new cycle begins; absolute times [B, S, 3].
@@ -500,7 +567,9 @@ class AcousticNetwork(Network):
 
         alive_all = torch.cat([inp.alive, torch.ones(B, 1, dtype=torch.bool, device=dev)], 1)  # [B, R]
         sender, active = self._senders(alive_all)  # [B, S]
-        in_step = gt(occ, (t - self.dt).view(B, 1, 1)).mul_(le(occ, t.view(B, 1, 1))).mul_(geq(occ, 0.0))  # [B, S, 3] 0/1
+        in_step = (
+            gt(occ, (t - self.dt).view(B, 1, 1)).mul_(le(occ, t.view(B, 1, 1))).mul_(geq(occ, 0.0))
+        )  # [B, S, 3] 0/1
         send_s = (occ * in_step).sum(-1)  # [B, S]
         fired = (in_step.sum(-1) > 0) & active & advance.unsqueeze(-1)
 
@@ -588,7 +657,9 @@ class AcousticNetwork(Network):
         head_of = st.head[:, self.cluster]  # [B, N]
         is_head = head_of == torch.arange(N, device=self.device)
         rank = follower_rank(st.head, self.cluster, self.member_index)  # [B, N]
-        first = torch.where(is_head, self.loc_request_slot[self.cluster], self.reply_slot[self.cluster, rank.clamp(min=0)])
+        first = torch.where(
+            is_head, self.loc_request_slot[self.cluster], self.reply_slot[self.cluster, rank.clamp(min=0)]
+        )
         second = torch.where(is_head, self.glo_reply_slot[self.cluster], torch.full_like(first, -1))
         agents = torch.full((B, N, self.J), -1, dtype=torch.long, device=self.device)
         agents[..., 0], agents[..., 1] = first, second
@@ -628,17 +699,27 @@ class AcousticNetwork(Network):
         done = arrive + airtime.unsqueeze(-1)  # reception ends
 
         blocked = (
-            inp.obstacles.select(fb).path_blocked(tx.unsqueeze(1), rx) if inp.obstacles is not None
+            inp.obstacles.select(fb).path_blocked(tx.unsqueeze(1), rx)
+            if inp.obstacles is not None
             else torch.zeros(K, R, dtype=torch.bool, device=dev)
         )
         # Half-duplex: the receiver is sending one of its own packets while this one arrives.
         busy = self._receiver_busy(fb, occ, arrive, done)
         # Collisions: another packet of the band (previous, this or next cycle) overlaps at the receiver.
-        hits = self._collision_hits(inp.obstacles, fb, fs, snd, occ, sender, active, pos_all, rx, dist, arrive, done, blocked)
+        hits = self._collision_hits(
+            inp.obstacles, fb, fs, snd, occ, sender, active, pos_all, rx, dist, arrive, done, blocked
+        )
 
-        ge_rows = GilbertElliottState(bad=take(st.ge.bad.view(B * R, R), key))  # [K, R] burst state of the sender's links
+        ge_rows = GilbertElliottState(
+            bad=take(st.ge.bad.view(B * R, R), key)
+        )  # [K, R] burst state of the sender's links
         delivered, _, ge_new = sample_delivery(
-            dist, bits.unsqueeze(-1), self.channel, self.generator, blocked=blocked, receiver_transmitting=busy,
+            dist,
+            bits.unsqueeze(-1),
+            self.channel,
+            self.generator,
+            blocked=blocked,
+            receiver_transmitting=busy,
             ge_state=ge_rows,
         )
         listening = take(alive_all, fb) & (rid != snd.unsqueeze(-1))  # [K, R]
@@ -670,23 +751,35 @@ class AcousticNetwork(Network):
         # who overheard a Loc_Reply.
         head_k = take(st.head.view(B * C), fb * C + c_k)
         to_head = torch.where(kind == LOC_REPLY, take(st.known_head.view(B * N), fb * N + snd_agent), head_k)  # [K]
-        addressee = torch.where(
-            (kind == GLO_REQUEST).unsqueeze(-1) | (kind == LOC_REPLY).unsqueeze(-1), rid == to_head.unsqueeze(-1),
+        addressee = (
             torch.where(
-                (kind == LOC_REQUEST).unsqueeze(-1), self.node_cluster == c_k.unsqueeze(-1), rid == self.usv
-            ),
-        ) & listening  # [K, R]: live addressees
+                (kind == GLO_REQUEST).unsqueeze(-1) | (kind == LOC_REPLY).unsqueeze(-1),
+                rid == to_head.unsqueeze(-1),
+                torch.where(
+                    (kind == LOC_REQUEST).unsqueeze(-1), self.node_cluster == c_k.unsqueeze(-1), rid == self.usv
+                ),
+            )
+            & listening
+        )  # [K, R]: live addressees
         got = delivered & addressee
         latency = done - stamp.unsqueeze(-1)
         overheard = listening & ~addressee & (rid < N) & (kind == LOC_REPLY).unsqueeze(-1)
         got_over = delivered & overheard
         cls = take(self.class_of_kind, kind)
         L = len(LINK_CLASSES)
+
         def tally_rows(expected: torch.Tensor, got: torch.Tensor, packets: float) -> torch.Tensor:
-            return torch.stack([
-                torch.full((K,), packets, device=dev), expected.sum(-1).float(), got.sum(-1).float(),
-                (latency * got).sum(-1), (blocked & expected).sum(-1).float(), (overlapped & expected).sum(-1).float(),
-            ], -1)
+            return torch.stack(
+                [
+                    torch.full((K,), packets, device=dev),
+                    expected.sum(-1).float(),
+                    got.sum(-1).float(),
+                    (latency * got).sum(-1),
+                    (blocked & expected).sum(-1).float(),
+                    (overlapped & expected).sum(-1).float(),
+                ],
+                -1,
+            )
 
         rows, rows_over = tally_rows(addressee, got, 1.0), tally_rows(overheard, got_over, 0.0)
         tally = st.tally.view(B * L, len(TALLY_COLUMNS))
@@ -752,8 +845,10 @@ class AcousticNetwork(Network):
         reach = dist.gather(1, p_snd) + (dist.amax(-1, keepdim=True) + 1.0)  # [K, P']
         bound = (p_occ + (reach / self.sound_speed).unsqueeze(-1)) + p_air.unsqueeze(-1)  # [K, P', 3]
         candidate = (
-            (p_occ < done.amax(-1).view(K, 1, 1)) & (arrive.amin(-1).view(K, 1, 1) < bound)
-            & active[kp, ps].unsqueeze(-1) & (p_occ >= 0)  # no packets before the mission starts
+            (p_occ < done.amax(-1).view(K, 1, 1))
+            & (arrive.amin(-1).view(K, 1, 1) < bound)
+            & active[kp, ps].unsqueeze(-1)
+            & (p_occ >= 0)  # no packets before the mission starts
         )
         ck, cp, cc = candidate.nonzero(as_tuple=True)  # [Q], in the order of the brute-force nonzero
         # The distances as the full [K, P', R] cdist gives them, for the packets with a candidate:
@@ -784,7 +879,9 @@ class AcousticNetwork(Network):
         # Path (world, src, dst) -> its row in cat([blocked, fresh]), -1 while unknown; where two
         # packets took one path, either row holds the same answer.
         table = torch.full((B * R * R,), -1, dtype=torch.long, device=dev)
-        table[((fb * R + snd) * R).unsqueeze(-1) + torch.arange(R, device=dev)] = torch.arange(K * R, device=dev).view(K, R)
+        table[((fb * R + snd) * R).unsqueeze(-1) + torch.arange(R, device=dev)] = torch.arange(K * R, device=dev).view(
+            K, R
+        )
         key = (world * R + src) * R + dst
         need = torch.zeros(B * R * R, dtype=torch.bool, device=dev)
         need[key[table[key] < 0]] = True
@@ -927,9 +1024,13 @@ class AcousticNetwork(Network):
         for i, name in enumerate(LINK_CLASSES):
             packets, expected, delivered, latency, shadow, overlap = (float(v) for v in tally[i])
             out[name] = {
-                "packets": packets, "expected": expected, "delivered": delivered,
-                "delivery_ratio": _share(delivered, expected), "latency_s": _share(latency, delivered),
-                "shadowed_share": _share(shadow, expected), "overlapped_share": _share(overlap, expected),
+                "packets": packets,
+                "expected": expected,
+                "delivered": delivered,
+                "delivery_ratio": _share(delivered, expected),
+                "latency_s": _share(latency, delivered),
+                "shadowed_share": _share(shadow, expected),
+                "overlapped_share": _share(overlap, expected),
             }
         elapsed = float(st.last_time_s.clamp(min=self.dt).sum())
         out["all"] = {"bits_per_auv_s": float(st.bits_total[:, : self.n_agents].sum()) / (elapsed * self.n_agents)}
@@ -938,7 +1039,11 @@ class AcousticNetwork(Network):
     def link_delivery_ratio(self) -> torch.Tensor:
         """[B, R, R] delivered / tried on every directed link since the reset (nan where never tried)."""
         st = self.state
-        return torch.where(st.link_tries > 0, st.link_delivered / st.link_tries.clamp(min=1.0), torch.full_like(st.link_tries, math.nan))
+        return torch.where(
+            st.link_tries > 0,
+            st.link_delivered / st.link_tries.clamp(min=1.0),
+            torch.full_like(st.link_tries, math.nan),
+        )
 
 
 def _share(part: float, whole: float) -> float:
@@ -978,4 +1083,3 @@ def traffic_budget(
         "naive_share_of_capacity": naive_bits / cycle / capacity,
         "naive_cycle_s": n_agents * (n_agents - 1) * (reply_bits / capacity + guard_s),
     }
-

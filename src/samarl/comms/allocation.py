@@ -46,9 +46,7 @@ def is_balanced(assign: np.ndarray, n_targets: int) -> bool:
     return counts.max() - counts.min() <= 1
 
 
-def allocate_cluster(
-    cost: np.ndarray, current: np.ndarray | None, hysteresis: float
-) -> tuple[np.ndarray, bool]:
+def allocate_cluster(cost: np.ndarray, current: np.ndarray | None, hysteresis: float) -> tuple[np.ndarray, bool]:
     """Re-run the assignment with hysteresis. Returns (assignment, changed)."""
     best, best_cost = balanced_assignment(cost)
     if current is None or not is_balanced(current, cost.shape[1]) or (current < 0).any():
@@ -77,14 +75,19 @@ def ring_slots(
     # rank of i among its group by bearing (ties broken by index): number of teammates "before" i
     before = (bearing.unsqueeze(1) < bearing.unsqueeze(2)) | (
         (bearing.unsqueeze(1) == bearing.unsqueeze(2))
-        & (torch.arange(N, device=agent_pos.device).view(1, 1, N) < torch.arange(N, device=agent_pos.device).view(1, N, 1))
+        & (
+            torch.arange(N, device=agent_pos.device).view(1, 1, N)
+            < torch.arange(N, device=agent_pos.device).view(1, N, 1)
+        )
     )
     slot = (before & same).sum(-1)  # [B, N]
     group = same.sum(-1).clamp(min=1)  # [B, N]
     # phase of target j: the bearing of its slot-0 AUV (any AUV of the group with slot 0)
     is_first = (slot == 0) & alive
     phase = torch.zeros(B, M, device=agent_pos.device)
-    phase.scatter_reduce_(1, assign.clamp(min=0), torch.where(is_first, bearing, torch.zeros_like(bearing)), reduce="sum")
+    phase.scatter_reduce_(
+        1, assign.clamp(min=0), torch.where(is_first, bearing, torch.zeros_like(bearing)), reduce="sum"
+    )
     return slot, group, phase
 
 

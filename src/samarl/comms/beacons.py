@@ -103,7 +103,9 @@ class Field:
         if self.max_code is not None and not 0 <= self.max_code < 2**self.bits:
             raise ValueError(f"field {self.name}: max_code {self.max_code} does not fit {self.bits} bits")
         if self.wrap and (self.step is None or self.max_code is not None or self.saturate):
-            raise ValueError(f"field {self.name}: a wrapping field is real-valued, uses all its codes and does not saturate")
+            raise ValueError(
+                f"field {self.name}: a wrapping field is real-valued, uses all its codes and does not saturate"
+            )
         if self.step is not None and abs(self.lo / self.step - round(self.lo / self.step)) > 1e-9:
             raise ValueError(f"field {self.name}: lo={self.lo} must be a whole number of steps {self.step}")
 
@@ -162,9 +164,7 @@ class Field:
 
 
 # Shared field specs: the batched fast path (quantize.py) imports exactly these objects.
-POSITION_XY = Field(
-    "xy", 16, "m", lo=-3276.8, step=0.1, meaning="horizontal coordinate (arena centre = 0)"
-)
+POSITION_XY = Field("xy", 16, "m", lo=-3276.8, step=0.1, meaning="horizontal coordinate (arena centre = 0)")
 POSITION_Z = Field("z", 12, "m", lo=-400.0, step=0.1, meaning="vertical coordinate, z up, sea surface = 0")
 VELOCITY = Field("v", 10, "m/s", lo=-5.12, step=0.01, meaning="velocity component over ground")
 EST_POSITION_XY = dataclasses.replace(POSITION_XY, saturate=True)
@@ -175,9 +175,7 @@ DETECTION_OFFSET = Field(
 )
 COARSE_XY = Field("xy", 13, "m", lo=-4096.0, step=1.0, saturate=True, meaning="USV's coarse target fix (+-50 m)")
 COARSE_Z = Field("z", 9, "m", lo=-500.0, step=1.0, saturate=True, meaning="USV's coarse target fix")
-POSITION_STD = Field(
-    "position_std_m", 8, "m", lo=0.0, step=0.25, saturate=True, meaning="1-sigma position uncertainty"
-)
+POSITION_STD = Field("position_std_m", 8, "m", lo=0.0, step=0.25, saturate=True, meaning="1-sigma position uncertainty")
 ESTIMATE_AGE = Field("age_s", 8, "s", lo=0.0, step=0.5, saturate=True, meaning="time since the last measurement")
 INSTANT_REWARD = Field(
     "instant_reward", 12, "", lo=-32.0, step=1.0 / 64.0, saturate=True, meaning="the follower's reward this step"
@@ -189,7 +187,12 @@ PROGRESS = Field("progress", 7, "", lo=0.0, step=0.01, max_code=100, meaning="sh
 # Ring phase: 2**10 codes per turn (0.35 deg), so at the default 30 m ring radius a slot point moves
 # by at most 30 m * pi / 1024 = 0.09 m, below the 0.1 m step of the target estimate it is drawn around.
 RING_PHASE = Field(
-    "ring_phase_rad", 10, "rad", lo=-math.pi, step=2.0 * math.pi / 1024, wrap=True,
+    "ring_phase_rad",
+    10,
+    "rad",
+    lo=-math.pi,
+    step=2.0 * math.pi / 1024,
+    wrap=True,
     meaning="bearing of ring slot 0 from the target; slot k at phase + 2 pi k / n_j",
 )
 CONTROL_CYCLE = Field("control_cycle_s", 8, "s", lo=0.0, step=0.05, meaning="policy step the followers run at")
@@ -313,9 +316,7 @@ class GloReply:
         _unique("GloReply.exe_progress[].target_id", [p.target_id for p in self.exe_progress])
         rows = self.cluster_topo.adjacency
         if len(rows) != len(members):
-            raise ValueError(
-                f"GloReply.cluster_topo.adjacency has {len(rows)} rows for {len(members)} members"
-            )
+            raise ValueError(f"GloReply.cluster_topo.adjacency has {len(rows)} rows for {len(members)} members")
         for i, row in enumerate(rows):
             if isinstance(row, bool) or not isinstance(row, int) or not 0 <= row < 2 ** len(members):
                 raise ValueError(f"GloReply.cluster_topo.adjacency[{i}]={row!r} is not a {len(members)}-bit mask")
@@ -775,8 +776,10 @@ def _beacon_type_of(msg: Any) -> BeaconType:
     try:
         return _TYPE_OF_CLASS[type(msg)]
     except KeyError:
-        raise ValueError(f"encode: {type(msg).__name__} is not a beacon; expected one of "
-                         f"{', '.join(c.__name__ for c in MESSAGE_CLASSES.values())}") from None
+        raise ValueError(
+            f"encode: {type(msg).__name__} is not a beacon; expected one of "
+            f"{', '.join(c.__name__ for c in MESSAGE_CLASSES.values())}"
+        ) from None
 
 
 # ---------------------------------------------------------------------------------------------

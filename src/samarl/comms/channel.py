@@ -175,7 +175,11 @@ class GilbertElliottState(TensorState):
 
     @classmethod
     def stationary(
-        cls, shape: torch.Size | tuple[int, ...], cfg: ChannelConfig, generator: torch.Generator, device: torch.device | str
+        cls,
+        shape: torch.Size | tuple[int, ...],
+        cfg: ChannelConfig,
+        generator: torch.Generator,
+        device: torch.device | str,
     ) -> "GilbertElliottState":
         """Draw every link from the chain's stationary law: P(bad) = burst_fraction."""
         return cls(bad=_rand(shape, generator, device) < cfg.burst_fraction)
@@ -203,7 +207,9 @@ def step_two_state(bad: torch.Tensor, p_gb: float, p_bg: float, generator: torch
     return (bad & (u >= p_bg)) | (~bad & (u < p_gb))  # torch.where(bad, ., .), in bool ops
 
 
-def step_gilbert_elliott(state: GilbertElliottState, cfg: ChannelConfig, generator: torch.Generator) -> GilbertElliottState:
+def step_gilbert_elliott(
+    state: GilbertElliottState, cfg: ChannelConfig, generator: torch.Generator
+) -> GilbertElliottState:
     """One packet later: good -> bad with p_gb, bad -> good with p_bg."""
     return GilbertElliottState(bad=step_two_state(state.bad, *gilbert_elliott_rates(cfg), generator))
 

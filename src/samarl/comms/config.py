@@ -29,7 +29,8 @@ class ChannelConfig(StrictModel):
     )
     spreading_factor: float = Field(1.5, gt=0.0, description="k of TL = k 10 log10(d) + d a(f) (1.5: practical)")
     sound_speed: Literal["mackenzie", "fixed"] = Field(
-        "mackenzie", description="'mackenzie': Mackenzie (1981) at the water values below; 'fixed': fixed_sound_speed_m_s"
+        "mackenzie",
+        description="'mackenzie': Mackenzie (1981) at the water values below; 'fixed': fixed_sound_speed_m_s",
     )
     fixed_sound_speed_m_s: float = Field(1500.0, gt=0.0)
     water_temperature_c: float = Field(10.0, ge=-2.0, le=30.0, description="for Mackenzie's formula")

@@ -165,7 +165,7 @@ class Network(abc.ABC):
     def heads(self, alive: torch.Tensor) -> torch.Tensor:
         """[B, N] bool: the AUVs that are LC-AUVs now (alive [B, N])."""
 
-    def reseed(self, seed: int) -> None:
+    def reseed(self, seed: int) -> None:  # noqa: B027 (a default that does nothing, not an abstract method)
         """Seed the draws the network makes from a generator of its own (none here)."""
 
     def random_state(self) -> torch.Tensor | None:
@@ -279,7 +279,14 @@ def make_network(
         from samarl.comms.acoustic import AcousticNetwork
 
         return AcousticNetwork(
-            cfg, num_envs, n_agents, n_targets, device,
-            arena_size_m=arena_size_m, depth_m=depth_m, dt_s=dt_s, generator=generator,
+            cfg,
+            num_envs,
+            n_agents,
+            n_targets,
+            device,
+            arena_size_m=arena_size_m,
+            depth_m=depth_m,
+            dt_s=dt_s,
+            generator=generator,
         )
     raise ValueError(f"network.kind={cfg.kind!r} is not available; allowed: 'ideal', 'acoustic'")

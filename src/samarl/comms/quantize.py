@@ -68,10 +68,16 @@ def quantize_vector(x: torch.Tensor, fields: tuple[Field, ...], name: str) -> to
     if x.shape[-1] != len(fields):
         raise ValueError(f"{name}: last axis has {x.shape[-1]} components, expected {len(fields)}")
     first = fields[0]
-    if first.step is None or first.wrap or any(f.step is None or f.wrap or f.saturate != first.saturate for f in fields):
+    if (
+        first.step is None
+        or first.wrap
+        or any(f.step is None or f.wrap or f.saturate != first.saturate for f in fields)
+    ):
         return torch.stack([quantize(x[..., k], f, f"{name}.{f.name}") for k, f in enumerate(fields)], dim=-1)
-    step, offset, top = (constant(tuple(values), torch.float64, x.device) for values in (
-        [f.step for f in fields], [float(f.offset) for f in fields], [float(f.top_code) for f in fields]))
+    step, offset, top = (
+        constant(tuple(values), torch.float64, x.device)
+        for values in ([f.step for f in fields], [float(f.offset) for f in fields], [float(f.top_code) for f in fields])
+    )
     x64 = x.to(torch.float64)
     code = torch.round(x64 / step) - offset
     bad = ~torch.isfinite(x64)

@@ -49,10 +49,15 @@ class RewardConfig(StrictModel):
     # for closing the distance from far away, where r_track is nearly flat, and leaves the optimal
     # policy of a learner that discounts with approach_gamma unchanged. docs/learning.md measures it.
     coordination_range_m: float | None = Field(
-        None, gt=0.0, description="r_vel and r_form count only within this distance of the AUV's target (None: everywhere)")
+        None,
+        gt=0.0,
+        description="r_vel and r_form count only within this distance of the AUV's target (None: everywhere)",
+    )
     w_approach: float = Field(1.0, ge=0.0, description="weight of the approach shaping (0: off)")
     approach_to: Literal["ring", "slot"] = Field(
-        "ring", description="Phi's distance: to the ring around the target (|d - d_target|) or to the AUV's ring slot point")
+        "ring",
+        description="Phi's distance: to the ring around the target (|d - d_target|) or to the AUV's ring slot point",
+    )
     approach_scale_m: float = Field(10.0, gt=0.0, description="metres of |d - d_target| per unit of potential")
     approach_gamma: float = Field(0.99, gt=0.0, le=1.0, description="discount of the shaping; the learner's gamma")
 
@@ -80,10 +85,14 @@ class EpisodeConfig(StrictModel):
         default_factory=list, description="AUVs switched off (a fault) after fail_at_step steps of every episode"
     )
     failed_heads: int = Field(
-        0, ge=0, description="LC-AUVs switched off after fail_at_step steps: the heads of that moment, lowest index first"
+        0,
+        ge=0,
+        description="LC-AUVs switched off after fail_at_step steps: the heads of that moment, lowest index first",
     )
     failed_followers: int = Field(
-        0, ge=0, description="followers switched off after fail_at_step steps, drawn at random among those of that moment"
+        0,
+        ge=0,
+        description="followers switched off after fail_at_step steps, drawn at random among those of that moment",
     )
     fail_at_step: int = Field(
         0, ge=0, description="steps after which the failed AUVs switch off (0: before the first action)"
@@ -92,17 +101,13 @@ class EpisodeConfig(StrictModel):
     @model_validator(mode="after")
     def _teams(self) -> "EpisodeConfig":
         if self.n_targets > self.n_auvs:
-            raise ValueError(
-                f"n_targets={self.n_targets} exceeds n_auvs={self.n_auvs}: every target needs an AUV"
-            )
+            raise ValueError(f"n_targets={self.n_targets} exceeds n_auvs={self.n_auvs}: every target needs an AUV")
         lo, hi = self.target_distance_m
         if not 0.0 <= lo <= hi:
             raise ValueError(f"target_distance_m={self.target_distance_m} must satisfy 0 <= near <= far")
         bad = [i for i in self.failed_auvs if not 0 <= i < self.n_auvs]
         if bad or len(set(self.failed_auvs)) != len(self.failed_auvs):
-            raise ValueError(
-                f"failed_auvs={self.failed_auvs}: need distinct AUV indices in 0..{self.n_auvs - 1}"
-            )
+            raise ValueError(f"failed_auvs={self.failed_auvs}: need distinct AUV indices in 0..{self.n_auvs - 1}")
         failing = len(self.failed_auvs) + self.failed_heads + self.failed_followers
         if failing > self.n_auvs:
             raise ValueError(
@@ -143,8 +148,12 @@ class ScenarioConfig(StrictModel):
 
             # A beacon cycle that does not fit is a configuration error (ScheduleError: the numbers).
             band_schedules(
-                self.network, self.episode.n_auvs, self.episode.n_targets, self.world.arena.size_m,
-                self.world.arena.depth_max_m, self.episode.dt_s,
+                self.network,
+                self.episode.n_auvs,
+                self.episode.n_targets,
+                self.world.arena.size_m,
+                self.world.arena.depth_max_m,
+                self.episode.dt_s,
             )
         return self
 
@@ -289,9 +298,7 @@ def load_config(
         data["name"] = f"{scale}-{condition}"
         source = f"preset {data['name']!r}"
     else:
-        raise ConfigError(
-            f"preset must be a preset name, a ScenarioConfig or a mapping, got {type(preset).__name__}"
-        )
+        raise ConfigError(f"preset must be a preset name, a ScenarioConfig or a mapping, got {type(preset).__name__}")
     if overrides:
         data = deep_merge(data, dotted_to_nested(overrides))
         source += " with overrides"
@@ -308,7 +315,9 @@ def load_config_file(path: str, overrides: Mapping[str, Any] | None = None) -> S
     try:
         data = json.loads(raw) if path.endswith(".json") else tomllib.loads(raw.decode())
     except (json.JSONDecodeError, tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
-        raise ConfigError(f"configuration file {path} is not valid {'JSON' if path.endswith('.json') else 'TOML'}: {exc}") from None
+        raise ConfigError(
+            f"configuration file {path} is not valid {'JSON' if path.endswith('.json') else 'TOML'}: {exc}"
+        ) from None
     base = data.pop("preset", None)
     if base is not None:
         merged = deep_merge(load_config(base).model_dump(), data)

@@ -60,7 +60,9 @@ def make_env(
         from samarl.env.sharded import SPIN_S, ShardedEnv
 
         spin = SPIN_S if worker_spin_s is None else worker_spin_s
-        return ShardedEnv(cfg, num_envs=num_envs, workers=workers, seed=seed, autoreset=autoreset, device=device, spin_s=spin)
+        return ShardedEnv(
+            cfg, num_envs=num_envs, workers=workers, seed=seed, autoreset=autoreset, device=device, spin_s=spin
+        )
     return TrackingEnv(cfg, num_envs=num_envs, device=device, seed=seed, autoreset=autoreset)
 
 

@@ -79,18 +79,37 @@ class MetricState(TensorState):
     def zeros(cls, num_envs: int, n_components: int, device: torch.device) -> "MetricState":
         z = lambda: torch.zeros(num_envs, device=device)  # noqa: E731
         return cls(
-            hits=z(), covered=z(), dist_err_sum=z(), dist_err_count=z(),
+            hits=z(),
+            covered=z(),
+            dist_err_sum=z(),
+            dist_err_count=z(),
             min_spacing=torch.full((num_envs,), float("inf"), device=device),
-            collisions=z(), episode_return=z(), components=torch.zeros(num_envs, n_components, device=device),
-            bits_sent=z(), naive_bits=z(), delivered=z(), expected=z(), steps=z(),
+            collisions=z(),
+            episode_return=z(),
+            components=torch.zeros(num_envs, n_components, device=device),
+            bits_sent=z(),
+            naive_bits=z(),
+            delivered=z(),
+            expected=z(),
+            steps=z(),
         )
 
 
 class MetricTracker:
     """Accumulates the metrics of B episodes in progress and reports those that finish."""
 
-    def __init__(self, num_envs: int, n_agents: int, n_targets: int, component_names: tuple[str, ...],
-                 d_target_m: float, max_steps: int, dt_s: float, device: torch.device, capacity_bps: float):
+    def __init__(
+        self,
+        num_envs: int,
+        n_agents: int,
+        n_targets: int,
+        component_names: tuple[str, ...],
+        d_target_m: float,
+        max_steps: int,
+        dt_s: float,
+        device: torch.device,
+        capacity_bps: float,
+    ):
         if not capacity_bps > 0:
             raise ValueError(f"capacity_bps={capacity_bps} must be positive (the modem's bit rate)")
         self.n_agents, self.n_targets = n_agents, n_targets
@@ -156,7 +175,9 @@ class MetricTracker:
             "naive_bits_per_auv_s": s.naive_bits / (s.steps.clamp(min=1.0) * self.dt_s * self.n_agents),
             "load_share": s.bits_sent / (s.steps.clamp(min=1.0) * self.dt_s * self.capacity_bps),
             "naive_load_share": s.naive_bits / (s.steps.clamp(min=1.0) * self.dt_s * self.capacity_bps),
-            "delivery_ratio": torch.where(s.expected > 0, s.delivered / s.expected.clamp(min=1.0), torch.ones_like(s.expected)),
+            "delivery_ratio": torch.where(
+                s.expected > 0, s.delivered / s.expected.clamp(min=1.0), torch.ones_like(s.expected)
+            ),
         }
         for k, name in enumerate(self.component_names):
             out[f"reward_{name}"] = s.components[:, k]

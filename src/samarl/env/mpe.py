@@ -81,7 +81,9 @@ class MPEBatchedEnv:
         self.num_envs, self.device, self.seed = num_envs, usable_device(device), seed
         self.local_ratio, self.max_cycles = local_ratio, max_cycles
         self.envs = [
-            simple_spread.parallel_env(N=n_agents, max_cycles=max_cycles, continuous_actions=True, local_ratio=local_ratio)
+            simple_spread.parallel_env(
+                N=n_agents, max_cycles=max_cycles, continuous_actions=True, local_ratio=local_ratio
+            )
             for _ in range(num_envs)
         ]
         first = self.envs[0]
@@ -125,8 +127,14 @@ class MPEBatchedEnv:
     def _stack_obs(self, obs: dict[str, np.ndarray]) -> np.ndarray:
         return np.stack([obs[a] for a in self.agent_names])  # [N, O]
 
-    def _result(self, obs: np.ndarray, reward_scene: np.ndarray, reward_general: np.ndarray, truncated: np.ndarray,
-                final_obs: np.ndarray | None) -> StepResult:
+    def _result(
+        self,
+        obs: np.ndarray,
+        reward_scene: np.ndarray,
+        reward_general: np.ndarray,
+        truncated: np.ndarray,
+        final_obs: np.ndarray | None,
+    ) -> StepResult:
         b, n = self.num_envs, self.spec.n_agents
         as_state = lambda o: self._tensor(o.reshape(b, -1))  # noqa: E731 - state = concatenated obs
         scene_r, general_r = self._tensor(reward_scene), self._tensor(reward_general)
@@ -183,12 +191,16 @@ class MPEBatchedEnv:
         copies = []
         for env in self.envs:
             raw = env.unwrapped
-            copies.append({
-                "agents": [(a.state.p_pos.copy(), a.state.p_vel.copy(), a.state.c.copy()) for a in raw.world.agents],
-                "landmarks": [(lm.state.p_pos.copy(), lm.state.p_vel.copy()) for lm in raw.world.landmarks],
-                "steps": raw.steps,
-                "np_random": raw.np_random.bit_generator.state,
-            })
+            copies.append(
+                {
+                    "agents": [
+                        (a.state.p_pos.copy(), a.state.p_vel.copy(), a.state.c.copy()) for a in raw.world.agents
+                    ],
+                    "landmarks": [(lm.state.p_pos.copy(), lm.state.p_vel.copy()) for lm in raw.world.landmarks],
+                    "steps": raw.steps,
+                    "np_random": raw.np_random.bit_generator.state,
+                }
+            )
         return {"copies": copies, "seed": self.seed, "needs_seed": self._needs_seed, "obs": self._obs.copy()}
 
     def load_state_dict(self, state: dict[str, Any]) -> None:

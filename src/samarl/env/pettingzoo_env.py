@@ -7,7 +7,6 @@ returns the global state for centralised critics. All agents finish together.
 
 from __future__ import annotations
 
-import functools
 
 import numpy as np
 import torch
@@ -36,11 +35,9 @@ class TrackingParallelEnv(ParallelEnv):
         self.state_space = spaces.Box(-np.inf, np.inf, (self._env.spec.state_dim,), np.float32)
         self._state = np.zeros(self._env.spec.state_dim, np.float32)
 
-    @functools.lru_cache(maxsize=None)
     def observation_space(self, agent: str) -> spaces.Box:
-        return self._obs_space
+        return self._obs_space  # the same object every call, as PettingZoo asks
 
-    @functools.lru_cache(maxsize=None)
     def action_space(self, agent: str) -> spaces.Box:
         return self._act_space
 
@@ -72,8 +69,10 @@ class TrackingParallelEnv(ParallelEnv):
             if a in actions:  # an agent without an action holds still (zero setpoints)
                 given = np.asarray(actions[a], np.float32)
                 if given.size != 3:
-                    raise ValueError(f"the action of {a} must hold 3 values (the action space {self.action_space(a)}), "
-                                     f"got shape {given.shape}")
+                    raise ValueError(
+                        f"the action of {a} must hold 3 values (the action space {self.action_space(a)}), "
+                        f"got shape {given.shape}"
+                    )
                 act[0, i] = given.reshape(3)
         result = self._env.step(torch.from_numpy(act))
         obs = self._split(result.obs)

@@ -79,8 +79,9 @@ def shard_sizes(num_envs: int, workers: int) -> list[int]:
     return [base + (w < extra) for w in range(workers)]
 
 
-def _worker(conn, cfg, num_envs: int, seed: int, autoreset: bool, actions: torch.Tensor, rows: slice,
-            spin_s: float) -> None:
+def _worker(
+    conn, cfg, num_envs: int, seed: int, autoreset: bool, actions: torch.Tensor, rows: slice, spin_s: float
+) -> None:
     """Serve one shard: build its `TrackingEnv`, then answer (command, argument) messages with
     ("ok", payload) or ("error", traceback text) until told to close. A reset or step answers with
     its result packed into this worker's shared-memory arena (`_Arena.pack`)."""
@@ -157,7 +158,7 @@ class _Arena:
 
 def _view(buffer: torch.Tensor, offset: int, dtype: torch.dtype, shape: tuple[int, ...]) -> torch.Tensor:
     n = math.prod(shape) * torch.empty(0, dtype=dtype).element_size()
-    return buffer[offset:offset + n].view(dtype).view(shape)
+    return buffer[offset : offset + n].view(dtype).view(shape)
 
 
 def _describe(x: Any, tensors: list[torch.Tensor]) -> tuple:
@@ -187,11 +188,21 @@ class ShardedEnv:
     """B worlds of one scenario in W shards, shard 0 in this process and the others in worker
     processes; see the module docstring."""
 
-    def __init__(self, cfg, num_envs: int, workers: int, seed: int | None = None, autoreset: bool = False,
-                 device: str | torch.device = "cpu", spin_s: float = SPIN_S):
+    def __init__(
+        self,
+        cfg,
+        num_envs: int,
+        workers: int,
+        seed: int | None = None,
+        autoreset: bool = False,
+        device: str | torch.device = "cpu",
+        spin_s: float = SPIN_S,
+    ):
         num_envs = batch_size(num_envs)
         if workers < 2:
-            raise ValueError(f"workers={workers}: a ShardedEnv needs at least 2 (make_env builds one TrackingEnv for 1)")
+            raise ValueError(
+                f"workers={workers}: a ShardedEnv needs at least 2 (make_env builds one TrackingEnv for 1)"
+            )
         if num_envs < workers:
             raise ValueError(f"num_envs={num_envs} is smaller than workers={workers}: every worker needs a world")
         if not spin_s >= 0:
@@ -222,9 +233,12 @@ class ShardedEnv:
             for w in range(1, workers):
                 parent, child = ctx.Pipe()
                 rows = slice(self.starts[w], self.starts[w] + self.sizes[w])
-                proc = ctx.Process(target=_worker, args=(child, cfg, self.sizes[w], seeds[w], autoreset, self._actions, rows,
-                                                         self.spin_s),
-                                   daemon=True, name=f"samarl-shard-{w}")
+                proc = ctx.Process(
+                    target=_worker,
+                    args=(child, cfg, self.sizes[w], seeds[w], autoreset, self._actions, rows, self.spin_s),
+                    daemon=True,
+                    name=f"samarl-shard-{w}",
+                )
                 proc.start()
                 child.close()
                 self._conns.append(parent)
@@ -250,7 +264,11 @@ class ShardedEnv:
 
     def state_dict(self) -> dict[str, Any]:
         """Every shard's `TrackingEnv.state_dict()`, with the sharding it belongs to."""
-        return {"workers": self.workers, "sizes": list(self.sizes), "shards": self._call("state_dict", [None] * self.workers)}
+        return {
+            "workers": self.workers,
+            "sizes": list(self.sizes),
+            "shards": self._call("state_dict", [None] * self.workers),
+        }
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
         if state.get("sizes") != list(self.sizes):
@@ -327,11 +345,15 @@ class ShardedEnv:
                     raise TimeoutError(f"no answer within {timeout:g} s")
                 status, payload = conn.recv()
             except (EOFError, OSError, TimeoutError) as exc:
-                failures.append(f"worker of shard {w} ({self.sizes[w]} worlds) stopped: {exc!r}, exit code {proc.exitcode}")
+                failures.append(
+                    f"worker of shard {w} ({self.sizes[w]} worlds) stopped: {exc!r}, exit code {proc.exitcode}"
+                )
                 answers.append(None)
                 continue
             if status == "error":
-                failures.append(f"shard {w} (worlds {self.starts[w]}..{self.starts[w] + self.sizes[w] - 1}) failed:\n{payload}")
+                failures.append(
+                    f"shard {w} (worlds {self.starts[w]}..{self.starts[w] + self.sizes[w] - 1}) failed:\n{payload}"
+                )
             answers.append(payload)
         if failures:
             raise RuntimeError("\n".join(failures))
@@ -358,8 +380,11 @@ class ShardedEnv:
             elif f.name in ("final_obs", "final_state"):
                 # Only rows that are done are read; a shard with no episode ended lends its current ones.
                 base = "obs" if f.name == "final_obs" else "state"
-                fields[f.name] = None if all(v is None for v in values) else torch.cat(
-                    [v if v is not None else getattr(p, base) for v, p in zip(values, parts)])
+                fields[f.name] = (
+                    None
+                    if all(v is None for v in values)
+                    else torch.cat([v if v is not None else getattr(p, base) for v, p in zip(values, parts)])
+                )
             else:
                 fields[f.name] = torch.cat(values)
         return StepResult(**fields)

@@ -103,8 +103,11 @@ def usable_device(device: torch.device | str) -> torch.device:
         if not torch.cuda.is_available():
             raise ValueError(
                 f"device={device!r}: torch {torch.__version__} sees no CUDA device (torch.cuda.is_available() is "
-                "False); use device='cpu', or install a CUDA build of torch (README, 'PyTorch')")
+                "False); use device='cpu', or install a CUDA build of torch (README, 'PyTorch')"
+            )
         if dev.index is not None and dev.index >= torch.cuda.device_count():
-            raise ValueError(f"device={device!r}: there are {torch.cuda.device_count()} CUDA devices (0 to "
-                             f"{torch.cuda.device_count() - 1})")
+            raise ValueError(
+                f"device={device!r}: there are {torch.cuda.device_count()} CUDA devices (0 to "
+                f"{torch.cuda.device_count() - 1})"
+            )
     return dev

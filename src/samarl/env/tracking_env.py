@@ -44,7 +44,13 @@ from samarl.execution.layer import ExecutionLayer
 from samarl.perception.ego import ego_estimate
 from samarl.perception.sonar import active_sonar, passive_sonar, sonar_geometry
 from samarl.perception.tracker import (
-    TrackState, from_information_form, information_form, kf_predict, kf_update_bearing, kf_update_position, track_init,
+    TrackState,
+    from_information_form,
+    information_form,
+    kf_predict,
+    kf_update_bearing,
+    kf_update_position,
+    track_init,
 )
 from samarl.world.auv import AUVState
 from samarl.world.collisions import detect_collisions, pairwise_squared_distances, resolve_collisions
@@ -52,7 +58,15 @@ from samarl.world.currents import OceanCurrent
 from samarl.world.obstacles import Obstacles
 from samarl.world.targets import TargetState, step_targets
 from samarl.world.tensorops import (
-    as_float, batch_last, channels_first, constant, ge, lt, reshape_batch, reverse_dims, smallest_k,
+    as_float,
+    batch_last,
+    channels_first,
+    constant,
+    ge,
+    lt,
+    reshape_batch,
+    reverse_dims,
+    smallest_k,
 )
 from samarl.world.terrain import Terrain
 
@@ -83,8 +97,15 @@ class TrackingEnv:
         seed = int(seed) if seed is not None else int(torch.randint(2**31, (1,)).item())
         self.generator.manual_seed(seed)
         self.network = make_network(
-            cfg.network, num_envs, self.n_agents, self.n_targets, self.device, arena_size_m=self.arena_size,
-            depth_m=cfg.world.arena.depth_max_m, dt_s=self.dt, generator=self.generator,
+            cfg.network,
+            num_envs,
+            self.n_agents,
+            self.n_targets,
+            self.device,
+            arena_size_m=self.arena_size,
+            depth_m=cfg.world.arena.depth_max_m,
+            dt_s=self.dt,
+            generator=self.generator,
         )
         self.network.reseed(seed)
         self.cluster = self.network.cluster  # [N]
@@ -101,15 +122,24 @@ class TrackingEnv:
             episode_limit=self.max_steps,
         )
         self.metrics = MetricTracker(
-            num_envs, self.n_agents, self.n_targets, COMPONENTS, cfg.reward.d_target_m,
-            self.max_steps, self.dt, self.device, capacity_bps=cfg.network.channel.bit_rate_bps,
+            num_envs,
+            self.n_agents,
+            self.n_targets,
+            COMPONENTS,
+            cfg.reward.d_target_m,
+            self.max_steps,
+            self.dt,
+            self.device,
+            capacity_bps=cfg.network.channel.bit_rate_bps,
         )
         self._eye3 = torch.eye(3, device=self.device)
         self._apart = (1.0 - torch.eye(self.n_agents, device=self.device))[..., None]  # [N, N, 1]: i != j
         self._row_base = torch.arange(num_envs * self.n_agents, device=self.device).view(num_envs, self.n_agents)
         self._alloc_period_steps = max(1, round(cfg.network.allocation.period_s / self.dt))
         self._failed = torch.as_tensor(cfg.episode.failed_auvs, dtype=torch.long, device=self.device)  # [F]
-        self._faults_scheduled = bool(cfg.episode.failed_auvs or cfg.episode.failed_heads or cfg.episode.failed_followers)
+        self._faults_scheduled = bool(
+            cfg.episode.failed_auvs or cfg.episode.failed_heads or cfg.episode.failed_followers
+        )
         self._initialised = False
 
     # ------------------------------------------------------------------ sizes
@@ -147,7 +177,9 @@ class TrackingEnv:
         lo, hi = cfg.episode.target_distance_m
         dist = lo + (hi - lo) * torch.rand(k, M, generator=gen, device=dev)
         bearing = 2 * math.pi * torch.rand(k, M, generator=gen, device=dev)
-        tgt_xy = launch_xy[:, self.target_cluster] + torch.stack([dist * torch.cos(bearing), dist * torch.sin(bearing)], -1)
+        tgt_xy = launch_xy[:, self.target_cluster] + torch.stack(
+            [dist * torch.cos(bearing), dist * torch.sin(bearing)], -1
+        )
         wall = cfg.world.targets.wall_margin_m
         tgt_xy = tgt_xy.clamp(-half + wall, half - wall)
         d_lo, d_hi = cfg.world.targets.depth_band_m
@@ -155,8 +187,14 @@ class TrackingEnv:
         tgt_pos = torch.cat([tgt_xy, tgt_z.unsqueeze(-1)], -1)  # [k, M, 3]
 
         obstacles = Obstacles.sample(
-            cfg.world.obstacles, terrain, self.arena_size, k, gen, dev,
-            keep_out=torch.cat([auv_pos, tgt_pos], 1), keep_out_radius=cfg.world.obstacles.clearance_m,
+            cfg.world.obstacles,
+            terrain,
+            self.arena_size,
+            k,
+            gen,
+            dev,
+            keep_out=torch.cat([auv_pos, tgt_pos], 1),
+            keep_out_radius=cfg.world.obstacles.clearance_m,
         )
         current = OceanCurrent.sample(cfg.world.currents, self.arena_size, k, gen, dev)
         # Face the centroid of the cluster's targets at launch.
@@ -166,10 +204,18 @@ class TrackingEnv:
         yaw = torch.atan2(to_c[..., 1], to_c[..., 0])
         zeros = torch.zeros(k, N, device=dev)
         auv = AUVState(
-            pos=auv_pos, yaw=yaw, pitch=zeros.clone(), surge=zeros.clone(), yaw_rate=zeros.clone(),
-            pitch_rate=zeros.clone(), vel_water=torch.zeros(k, N, 3, device=dev), vel_ground=torch.zeros(k, N, 3, device=dev),
+            pos=auv_pos,
+            yaw=yaw,
+            pitch=zeros.clone(),
+            surge=zeros.clone(),
+            yaw_rate=zeros.clone(),
+            pitch_rate=zeros.clone(),
+            vel_water=torch.zeros(k, N, 3, device=dev),
+            vel_ground=torch.zeros(k, N, 3, device=dev),
         )
-        targets = TargetState.sample(cfg.world.targets, tgt_pos, k, gen, dev, terrain, arena_size=self.arena_size, obstacles=obstacles)
+        targets = TargetState.sample(
+            cfg.world.targets, tgt_pos, k, gen, dev, terrain, arena_size=self.arena_size, obstacles=obstacles
+        )
         pid = AutopilotState.zeros(k, N, dev)
         # The USV's coarse long-range fix of every target, sent in Glo_Request (SPEC §2).
         hint = tgt_pos + cfg.episode.coarse_position_std_m * torch.randn(k, M, 3, generator=gen, device=dev)
@@ -220,7 +266,9 @@ class TrackingEnv:
         self.track.initialised[env_ids] = False  # the old episode's tracks must not seed the new one
         self._allocate(env_ids, force=True)
         hint_per_agent = torch.gather(self.hint, 1, self.assignment.unsqueeze(-1).expand(-1, -1, 3))
-        self.track = track_init(self.track, mask, hint_per_agent, cfg.episode.coarse_position_std_m, cfg.perception.tracker)
+        self.track = track_init(
+            self.track, mask, hint_per_agent, cfg.episode.coarse_position_std_m, cfg.perception.tracker
+        )
         self.track.age_s[mask] = cfg.perception.tracker.fresh_age_s
         self.metrics.reset(env_ids)
         self.network.reset(env_ids, self._network_input(briefing=True))
@@ -281,7 +329,12 @@ class TrackingEnv:
         pos = torch.where(have.unsqueeze(-1), x[..., :3], self.hint)
         vel = torch.where(have.unsqueeze(-1), x[..., 3:], torch.zeros_like(self.hint))
         age = torch.full((B, M), float("inf"), device=self.device)
-        age.scatter_reduce_(1, self.assignment, torch.where(is_best, self.track.age_s, torch.full_like(var, float("inf"))), reduce="amin")
+        age.scatter_reduce_(
+            1,
+            self.assignment,
+            torch.where(is_best, self.track.age_s, torch.full_like(var, float("inf"))),
+            reduce="amin",
+        )
         hint_var = torch.full_like(best, 3 * self.cfg.episode.coarse_position_std_m**2)
         hint_age = self.step_count.float().unsqueeze(-1).expand(B, M) * self.dt
         return pos, vel, torch.where(have, best, hint_var), torch.where(have, age, hint_age)
@@ -365,8 +418,15 @@ class TrackingEnv:
         self._act_on(adopt, self.task_target, self.task_slot, self.task_group, phase, pos, std, restart=not force)
 
     def _act_on(
-        self, mask: torch.Tensor, target: torch.Tensor, slot: torch.Tensor, group: torch.Tensor,
-        phase: torch.Tensor, est_pos: torch.Tensor, est_std: torch.Tensor, restart: bool,
+        self,
+        mask: torch.Tensor,
+        target: torch.Tensor,
+        slot: torch.Tensor,
+        group: torch.Tensor,
+        phase: torch.Tensor,
+        est_pos: torch.Tensor,
+        est_std: torch.Tensor,
+        restart: bool,
     ) -> None:
         """The AUVs of `mask [B, N]` act on the Local_task (target, ring slot, group, ring phase [B, N]); with
         `restart`, one whose target changed restarts its track from the head's fused estimate
@@ -383,8 +443,21 @@ class TrackingEnv:
     # ------------------------------------------------------------------ checkpoints
     _TENSOR_STATES = ("terrain", "obstacles", "current", "auv", "targets", "pid", "track", "ego")
     _TENSORS = (
-        "hint", "assignment", "ring_slot", "ring_group", "ring_phase", "prev_vel", "last_action", "step_count", "alive",
-        "task_target", "task_slot", "task_group", "task_phase", "last_reward", "last_flags",
+        "hint",
+        "assignment",
+        "ring_slot",
+        "ring_group",
+        "ring_phase",
+        "prev_vel",
+        "last_action",
+        "step_count",
+        "alive",
+        "task_target",
+        "task_slot",
+        "task_group",
+        "task_phase",
+        "last_reward",
+        "last_flags",
     )
 
     def state_dict(self) -> dict[str, Any]:
@@ -446,12 +519,14 @@ class TrackingEnv:
         if ep.failed_heads:
             # Rank the live heads by index (others past them); the first failed_heads of each world fail.
             index = torch.arange(N, device=self.device).expand(k, N)
-            order = torch.where(heads, index, index + N).argsort(dim=1)[:, :ep.failed_heads]
+            order = torch.where(heads, index, index + N).argsort(dim=1)[:, : ep.failed_heads]
             failing |= torch.zeros_like(failing).scatter_(1, order, torch.gather(heads, 1, order))
         if ep.failed_followers:
             followers = alive & ~heads & ~failing
             score = torch.rand((k, N), generator=self.generator, device=self.generator.device).to(self.device)
-            chosen = torch.where(followers, score, torch.full_like(score, -1.0)).topk(ep.failed_followers, dim=1).indices
+            chosen = (
+                torch.where(followers, score, torch.full_like(score, -1.0)).topk(ep.failed_followers, dim=1).indices
+            )
             failing |= torch.zeros_like(failing).scatter_(1, chosen, torch.gather(followers, 1, chosen))
         return failing
 
@@ -471,16 +546,26 @@ class TrackingEnv:
         # Execution layer: setpoints -> PID -> thrust/torque -> dynamics with the current (SPEC §4).
         current = self.current
         executed = self.execution.step(
-            self.auv, self.pid, actions, current.velocity_field(),
-            self.ego.current if self.cfg.execution.current_compensation else None, self.dt,
+            self.auv,
+            self.pid,
+            actions,
+            current.velocity_field(),
+            self.ego.current if self.cfg.execution.current_compensation else None,
+            self.dt,
         )
         self.auv, self.pid, flags = executed.state, executed.pid, executed.flags
         # The obstacle distances and the seafloor under the AUVs serve the collision check and, where
         # no collision moved an AUV, the clearance and the obstacle observation of this step.
         sdf, floor = self.obstacles.signed_distance(self.auv.pos), self.terrain.floor_z(self.auv.pos)
         collisions = detect_collisions(
-            self.auv.pos, cfg.world.auv.collision_radius_m, self.obstacles, self.terrain, self.arena_size, self.alive,
-            obstacle_sdf=sdf, floor_z=floor,
+            self.auv.pos,
+            cfg.world.auv.collision_radius_m,
+            self.obstacles,
+            self.terrain,
+            self.arena_size,
+            self.alive,
+            obstacle_sdf=sdf,
+            floor_z=floor,
         )
         self.auv = resolve_collisions(self.auv, collisions, self.obstacles, self.terrain, self.arena_size)
         moved = torch.nonzero(collisions.any.any(dim=-1)).squeeze(-1)
@@ -493,14 +578,23 @@ class TrackingEnv:
             floor[moved] = self.terrain.floor_z(self.auv.pos[moved], moved)
         self.current = self.current.step(self.dt, self.generator)
         self.targets = step_targets(
-            self.targets, self.auv.pos, self.obstacles, self.terrain, self.arena_size, self.dt, cfg.world.targets,
-            self.generator, auv_alive=self.alive,
+            self.targets,
+            self.auv.pos,
+            self.obstacles,
+            self.terrain,
+            self.arena_size,
+            self.dt,
+            cfg.world.targets,
+            self.generator,
+            auv_alive=self.alive,
         )
         self.step_count += 1
         self._update_obstacle_view(sdf, floor)
 
         # Perception and communication.
-        self.ego = ego_estimate(self.auv.pos, self.auv.vel_ground, self.auv.vel_water, cfg.perception.ego, self.generator)
+        self.ego = ego_estimate(
+            self.auv.pos, self.auv.vel_ground, self.auv.vel_water, cfg.perception.ego, self.generator
+        )
         net = self._sense_and_communicate()
         # The heads re-plan on their period, and when a head changed or lost sight of a member.
         replan = (self.step_count % self._alloc_period_steps == 0) | net.replan
@@ -518,10 +612,22 @@ class TrackingEnv:
         group = reverse_dims(same.sum(0) + 1.0)  # [B, N]
         tgt_vel = torch.gather(self.targets.vel, 1, self.assignment.unsqueeze(-1).expand(-1, -1, 3))
         reward = compute_reward(
-            dist_m=dist, approach_before_m=approach_before, approach_m=self._approach_distance(dist), pair_dist=reverse_dims(pair), same_target=reverse_dims(same),
-            teammates=reverse_dims(live_pair), group_size=group,
-            vel=self.auv.vel_ground, prev_vel=self.prev_vel, target_vel=tgt_vel, collided=collisions.any,
-            alive=self.alive, cfg=cfg.reward, v_max=self.v_max, a_max=cfg.world.auv.max_accel_m_s2, dt=self.dt,
+            dist_m=dist,
+            approach_before_m=approach_before,
+            approach_m=self._approach_distance(dist),
+            pair_dist=reverse_dims(pair),
+            same_target=reverse_dims(same),
+            teammates=reverse_dims(live_pair),
+            group_size=group,
+            vel=self.auv.vel_ground,
+            prev_vel=self.prev_vel,
+            target_vel=tgt_vel,
+            collided=collisions.any,
+            alive=self.alive,
+            cfg=cfg.reward,
+            v_max=self.v_max,
+            a_max=cfg.world.auv.max_accel_m_s2,
+            dt=self.dt,
         )
         self.prev_vel = self.auv.vel_ground.clone()
         self.last_action = actions
@@ -545,8 +651,16 @@ class TrackingEnv:
         spacing = torch.where(spacing < 0.5 * far, spacing, math.inf)
         comps = torch.stack([reward.components[c] for c in COMPONENTS], -1)
         self.metrics.update(
-            self.step_count - 1, dist + torch.where(self.alive, 0.0, math.inf), target_nearest, spacing,
-            collisions.any, reward.total, comps, net.bits_sent.sum(-1), net.delivered, net.expected,
+            self.step_count - 1,
+            dist + torch.where(self.alive, 0.0, math.inf),
+            target_nearest,
+            spacing,
+            collisions.any,
+            reward.total,
+            comps,
+            net.bits_sent.sum(-1),
+            net.delivered,
+            net.expected,
             net.naive_bits,
         )
 
@@ -556,8 +670,11 @@ class TrackingEnv:
             terminated = terminated | collisions.any.any(-1)
         info: dict[str, Any] = {
             "collisions": {
-                "auv": collisions.auv, "obstacle": collisions.obstacle, "seafloor": collisions.seafloor,
-                "wall": collisions.wall, "any": collisions.any,
+                "auv": collisions.auv,
+                "obstacle": collisions.obstacle,
+                "seafloor": collisions.seafloor,
+                "wall": collisions.wall,
+                "any": collisions.any,
             },
             "error_flags": flags,
             "dist_to_target": dist,
@@ -567,8 +684,15 @@ class TrackingEnv:
             "reward_components": reward.components,
             "scene_label_inputs": {"clearance_m": clearance, "estimate_age_s": self.track.age_s.clone()},
         }
-        result = self._observe(reward.total, reward=reward, terminated=terminated, truncated=truncated,
-                               net=net, clearance=clearance, info=info)
+        result = self._observe(
+            reward.total,
+            reward=reward,
+            terminated=terminated,
+            truncated=truncated,
+            net=net,
+            clearance=clearance,
+            info=info,
+        )
         done = terminated | truncated
         if done.any():
             ids = torch.nonzero(done).squeeze(-1)
@@ -595,16 +719,28 @@ class TrackingEnv:
         shapes = {"det_info": (B, N, 3, 3), "det_info_vec": (B, N, 3), "det_valid": (B, N), "det_rel_pos": (B, N, 3)}
         nothing = {
             name: torch.zeros(shape, dtype=torch.bool if name == "det_valid" else None, device=self.device)
-            for name, shape in shapes.items() if name not in measured
+            for name, shape in shapes.items()
+            if name not in measured
         }
         return NetworkInput(
-            time_s=self.step_count.float() * self.dt, pos_est=self.ego.pos, vel_est=self.ego.vel_ground,
-            true_pos=self.auv.pos, alive=self.alive, det_target=self.assignment,
-            head_assignment=self.task_target, head_ring_slot=self.task_slot, head_ring_group=self.task_group,
+            time_s=self.step_count.float() * self.dt,
+            pos_est=self.ego.pos,
+            vel_est=self.ego.vel_ground,
+            true_pos=self.auv.pos,
+            alive=self.alive,
+            det_target=self.assignment,
+            head_assignment=self.task_target,
+            head_ring_slot=self.task_slot,
+            head_ring_group=self.task_group,
             head_ring_phase=self.task_phase,
-            head_est_pos=est_pos, head_est_vel=est_vel, head_est_std=est_var.clamp(min=0).div(3).sqrt(),
-            head_est_age_s=est_age, instant_reward=self.last_reward, error_flags=self.last_flags,
-            obstacles=self.obstacles, **{**nothing, **measured},
+            head_est_pos=est_pos,
+            head_est_vel=est_vel,
+            head_est_std=est_var.clamp(min=0).div(3).sqrt(),
+            head_est_age_s=est_age,
+            instant_reward=self.last_reward,
+            error_flags=self.last_flags,
+            obstacles=self.obstacles,
+            **{**nothing, **measured},
         )
 
     def _sense_and_communicate(self) -> NetworkOutput:
@@ -622,8 +758,9 @@ class TrackingEnv:
         observer, target = self.auv.pos.reshape(*flat, 3), tgt.view(*flat, 3)
         geometry = sonar_geometry(observer, target)
         alive, shadow = self.alive.view(*flat), blocked.view(*flat, 1)
-        det = active_sonar(observer, target, cfg.perception.active, self.generator, alive=alive, blocked=shadow,
-                           geometry=geometry)
+        det = active_sonar(
+            observer, target, cfg.perception.active, self.generator, alive=alive, blocked=shadow, geometry=geometry
+        )
         detected = det.detected.view(B, N)
         # World-frame measurement: own position estimate + measured relative position.
         rel_pos = reshape_batch(det.rel_pos, B, N).contiguous()
@@ -633,7 +770,13 @@ class TrackingEnv:
         net = self.network.exchange(inp)
         # Act on the Local_task received; a new target restarts the track from the head's estimate.
         self._act_on(
-            self.alive, net.assignment, net.ring_slot, net.ring_group, net.ring_phase, net.task_pos, net.task_std,
+            self.alive,
+            net.assignment,
+            net.ring_slot,
+            net.ring_group,
+            net.ring_phase,
+            net.task_pos,
+            net.task_std,
             restart=True,
         )
         own_valid = detected & (self.assignment == assign)  # own ping is about the task acted on
@@ -641,13 +784,15 @@ class TrackingEnv:
         valid = own_valid | net.target_info_valid
         z_comb, R_comb = from_information_form(
             torch.addcmul(net.target_info, info, own.view(B, N, 1, 1)),
-            torch.addcmul(net.target_info_vec, info_vec, own.view(B, N, 1)), valid,
+            torch.addcmul(net.target_info_vec, info_vec, own.view(B, N, 1)),
+            valid,
         )
         self.track = kf_predict(self.track, self.dt, cfg.perception.tracker)
         self.track = kf_update_position(self.track, z_comb, R_comb, valid)
         if cfg.perception.passive.enabled:
-            pas = passive_sonar(observer, target, cfg.perception.passive, self.generator, alive=alive, blocked=shadow,
-                                geometry=geometry)
+            pas = passive_sonar(
+                observer, target, cfg.perception.passive, self.generator, alive=alive, blocked=shadow, geometry=geometry
+            )
             pas_valid = pas.detected.view(B, N) & ~valid
             sigma = math.radians(cfg.perception.passive.sigma_bearing_deg)
             self.track = kf_update_bearing(self.track, self.ego.pos, pas.bearing.view(B, N), sigma, pas_valid)
@@ -727,20 +872,29 @@ class TrackingEnv:
         state = self._global_state(net.topology)
         dist = self._dist_to_target()
         scene = label_scenes(
-            clearance, self.track.age_s, dist, obstacle_range_m=cfg.episode.scene_obstacle_range_m,
-            fresh_age_s=cfg.perception.tracker.fresh_age_s, d_target_m=cfg.reward.d_target_m,
+            clearance,
+            self.track.age_s,
+            dist,
+            obstacle_range_m=cfg.episode.scene_obstacle_range_m,
+            fresh_age_s=cfg.perception.tracker.fresh_age_s,
+            d_target_m=cfg.reward.d_target_m,
         )
         zeros_b = torch.zeros(B, dtype=torch.bool, device=self.device)
         zeros = torch.zeros(B, N, device=self.device)
         info = {} if info is None else info
         info.setdefault("roles", net.roles)
         return StepResult(
-            obs=obs, state=state, reward=reward_total,
+            obs=obs,
+            state=state,
+            reward=reward_total,
             reward_scene=reward.scene if reward is not None else zeros,
             reward_general=reward.general if reward is not None else zeros.clone(),
-            scene=scene, terminated=terminated if terminated is not None else zeros_b,
+            scene=scene,
+            terminated=terminated if terminated is not None else zeros_b,
             truncated=truncated if truncated is not None else zeros_b.clone(),
-            topology=net.topology, reception=net.reception, info=info,
+            topology=net.topology,
+            reception=net.reception,
+            info=info,
         )
 
     def _observation(self, net: NetworkOutput) -> torch.Tensor:
@@ -826,10 +980,14 @@ class TrackingEnv:
 
         pos, vel, age = pick(net.neighbor_pos), pick(net.neighbor_vel), pick(net.neighbor_age_s)  # [C, k, N, B]
         own_pos, own_vel = own_bl[:, None], batch_last(ego.vel_ground)[:, None]  # [3, 1, N, B]
-        features = torch.cat([
-            (pos - own_pos) * (known / DIST_SCALE_M), (vel - own_vel) * (known / self.v_max),
-            age * (known / AGE_SCALE_S), known[None],
-        ])  # [8, k, N, B]
+        features = torch.cat(
+            [
+                (pos - own_pos) * (known / DIST_SCALE_M),
+                (vel - own_vel) * (known / self.v_max),
+                age * (known / AGE_SCALE_S),
+                known[None],
+            ]
+        )  # [8, k, N, B]
         mates = reverse_dims(features)  # [B, N, k, 8]
         if k < K:
             mates = torch.cat([mates, mates.new_zeros(B, N, K - k, 8)], dim=2)
@@ -843,18 +1001,35 @@ class TrackingEnv:
         scale = constant((half, half, depth), None, self.device)
         auv = self.auv
         onehot = torch.nn.functional.one_hot(self.assignment, self.n_targets).float()
-        per_auv = torch.cat([
-            auv.pos / scale, auv.vel_ground / self.v_max,
-            torch.stack([torch.cos(auv.yaw), torch.sin(auv.yaw), auv.pitch], -1),
-            self.alive.float().unsqueeze(-1), onehot,
-        ], -1)  # [B, N, 10 + M]
+        per_auv = torch.cat(
+            [
+                auv.pos / scale,
+                auv.vel_ground / self.v_max,
+                torch.stack([torch.cos(auv.yaw), torch.sin(auv.yaw), auv.pitch], -1),
+                self.alive.float().unsqueeze(-1),
+                onehot,
+            ],
+            -1,
+        )  # [B, N, 10 + M]
         per_tgt = torch.cat([self.targets.pos / scale, self.targets.vel / self.v_max], -1)  # [B, M, 6]
         ob = self.obstacles
-        per_obs = torch.cat([
-            ob.center / scale, (ob.radius / DIST_SCALE_M).unsqueeze(-1),
-            ob.is_cylinder.float().unsqueeze(-1), ob.active.float().unsqueeze(-1),
-        ], -1) * ob.active.float().unsqueeze(-1)  # [B, K, 6]
+        per_obs = torch.cat(
+            [
+                ob.center / scale,
+                (ob.radius / DIST_SCALE_M).unsqueeze(-1),
+                ob.is_cylinder.float().unsqueeze(-1),
+                ob.active.float().unsqueeze(-1),
+            ],
+            -1,
+        ) * ob.active.float().unsqueeze(-1)  # [B, K, 6]
         time_frac = (self.step_count.float() / self.max_steps).unsqueeze(-1)
-        return torch.cat([
-            per_auv.flatten(1), per_tgt.flatten(1), per_obs.flatten(1), topology.float().flatten(1), time_frac,
-        ], -1)
+        return torch.cat(
+            [
+                per_auv.flatten(1),
+                per_tgt.flatten(1),
+                per_obs.flatten(1),
+                topology.float().flatten(1),
+                time_frac,
+            ],
+            -1,
+        )

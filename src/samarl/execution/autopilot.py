@@ -56,7 +56,11 @@ class AutopilotGains:
     (speed, heading, pitch) channels, computed once per configuration."""
 
     def __init__(
-        self, cfg: ExecutionConfig, auv_cfg: AUVConfig, dt: float, device: torch.device | str,
+        self,
+        cfg: ExecutionConfig,
+        auv_cfg: AUVConfig,
+        dt: float,
+        device: torch.device | str,
         dtype: torch.dtype = torch.float32,
     ):
         loops = (cfg.speed_pid, cfg.heading_pid, cfg.pitch_pid)

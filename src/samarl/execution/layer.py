@@ -94,7 +94,9 @@ class ExecutionLayer:
         mean = drive.mean(0)
         mean_abs = drive.abs().mean(0)
         actuation = Actuation(
-            mean_thrust_n=mean[0], mean_abs_yaw_torque_n_m=mean_abs[1], mean_abs_pitch_torque_n_m=mean_abs[2],
+            mean_thrust_n=mean[0],
+            mean_abs_yaw_torque_n_m=mean_abs[1],
+            mean_abs_pitch_torque_n_m=mean_abs[2],
             setpoints=setpoints,
         )
         return ExecutionStep(
@@ -121,7 +123,9 @@ class ExecutionLayer:
             state = particle_step(state, setpoints.vel_cmd, current, dt, auv_cfg)
         zeros = torch.zeros_like(thrust_sum)
         actuation = Actuation(
-            mean_thrust_n=thrust_sum / float(cfg.substeps), mean_abs_yaw_torque_n_m=zeros,
-            mean_abs_pitch_torque_n_m=zeros.clone(), setpoints=setpoints,
+            mean_thrust_n=thrust_sum / float(cfg.substeps),
+            mean_abs_yaw_torque_n_m=zeros,
+            mean_abs_pitch_torque_n_m=zeros.clone(),
+            setpoints=setpoints,
         )
         return ExecutionStep(state=state, pid=pid, flags=flags, actuation=actuation)

@@ -95,8 +95,10 @@ def rollout_return(
             actions = deviate(t, actions)
         result = env.step(actions)
         if bool(result.truncated.any()):
-            raise ValueError(f"an episode reached its step limit {t + 1} steps into the rollout: "
-                             "start earlier or shorten the horizon")
+            raise ValueError(
+                f"an episode reached its step limit {t + 1} steps into the rollout: "
+                "start earlier or shorten the horizon"
+            )
         total += discount * result.reward.cpu() * running[:, None]
         running &= ~result.terminated.cpu()  # a terminated world (a collision) earns nothing more
         discount *= gamma
@@ -111,8 +113,10 @@ def measure(config: GapConfig, seed: int, overrides: dict | None = None) -> dict
     env = samarl.make_env(config.preset, num_envs=config.num_envs, seed=seed, autoreset=False, overrides=overrides)
     limit = env.cfg.episode.max_steps
     if config.start_step + config.horizon >= limit:
-        raise ValueError(f"start_step + horizon = {config.start_step + config.horizon} must stay below the "
-                         f"episode's {limit} steps (the rollouts must not reach its end)")
+        raise ValueError(
+            f"start_step + horizon = {config.start_step + config.horizon} must stay below the "
+            f"episode's {limit} steps (the rollouts must not reach its end)"
+        )
     policy = ScriptedController.for_env(env)
     obs = env.reset(seed=seed).obs
     for _ in range(config.start_step):
@@ -133,7 +137,8 @@ def measure(config: GapConfig, seed: int, overrides: dict | None = None) -> dict
             # for a batch of N*B worlds differ from those for B, so the copies would not share the
             # scripted rollout's random numbers (only the restored state of these B worlds does).
             for agent in range(env.n_agents):
-                def deviate(t: int, actions: torch.Tensor, agent=agent) -> torch.Tensor:
+
+                def deviate(t: int, actions: torch.Tensor, agent=agent, hold=hold, name=name) -> torch.Tensor:
                     if t >= hold:
                         return actions
                     actions = actions.clone()
@@ -155,7 +160,9 @@ def summarise(per_seed: Sequence[dict[str, torch.Tensor]]) -> dict[str, dict[str
     for key, gap in pooled.items():
         summary = mean_ci(gap.mean(dim=1).numpy())
         out[key] = {
-            "gap mean": summary.mean, "gap low": summary.low, "gap high": summary.high,
+            "gap mean": summary.mean,
+            "gap low": summary.low,
+            "gap high": summary.high,
             "gap / |Q|": summary.mean / abs(float(q.mean())),
             "P[scripted > variant]": float((gap > 0).float().mean()),
         }
@@ -163,7 +170,9 @@ def summarise(per_seed: Sequence[dict[str, torch.Tensor]]) -> dict[str, dict[str
 
 
 def main(argv: Sequence[str] | None = None) -> None:
-    parser = argparse.ArgumentParser(prog="python -m samarl.experiments.action_gap", description=__doc__.splitlines()[0])
+    parser = argparse.ArgumentParser(
+        prog="python -m samarl.experiments.action_gap", description=__doc__.splitlines()[0]
+    )
     parser.add_argument("--preset", default=GapConfig.preset)
     parser.add_argument("--seeds", default="0", help="comma-separated world seeds, e.g. 0,1,2")
     parser.add_argument("--num-envs", type=int, default=GapConfig.num_envs)
@@ -178,10 +187,18 @@ def main(argv: Sequence[str] | None = None) -> None:
     try:
         seeds = [int(s) for s in args.seeds.split(",")]
         holds = tuple(int(h) for h in args.holds.split(","))
-        config = GapConfig(preset=args.preset, num_envs=args.num_envs, start_step=args.start_step,
-                           horizon=args.horizon, holds=holds, gamma=args.gamma)
+        config = GapConfig(
+            preset=args.preset,
+            num_envs=args.num_envs,
+            start_step=args.start_step,
+            horizon=args.horizon,
+            holds=holds,
+            gamma=args.gamma,
+        )
         overrides = dict(parse_cli_override(text) for text in args.set)
-        samarl.make_env(config.preset, num_envs=1, overrides=overrides)  # a bad preset or override fails here, before work
+        samarl.make_env(
+            config.preset, num_envs=1, overrides=overrides
+        )  # a bad preset or override fails here, before work
     except ValueError as error:  # ConfigError included
         parser.error(str(error))
     per_seed = []
@@ -191,14 +208,21 @@ def main(argv: Sequence[str] | None = None) -> None:
         except ValueError as error:
             parser.error(str(error))
     figures = summarise(per_seed)
-    print(f"{config.preset}, {config.num_envs} worlds x {len(seeds)} seed(s), from step {config.start_step}, "
-          f"horizon {config.horizon}, gamma {config.gamma}" + (f", {', '.join(args.set)}" if args.set else ""))
+    print(
+        f"{config.preset}, {config.num_envs} worlds x {len(seeds)} seed(s), from step {config.start_step}, "
+        f"horizon {config.horizon}, gamma {config.gamma}" + (f", {', '.join(args.set)}" if args.set else "")
+    )
     for key, row in figures.items():
         print(f"  {key}: " + ", ".join(f"{name} {value:.4f}" for name, value in row.items()))
     if args.json:
-        write_json_atomic(args.json, {"config": vars(args), "figures": figures,
-                                      "per_seed": {seed: {k: v.tolist() for k, v in raw.items()}
-                                                   for seed, raw in zip(seeds, per_seed)}})
+        write_json_atomic(
+            args.json,
+            {
+                "config": vars(args),
+                "figures": figures,
+                "per_seed": {seed: {k: v.tolist() for k, v in raw.items()} for seed, raw in zip(seeds, per_seed)},
+            },
+        )
 
 
 if __name__ == "__main__":

@@ -31,7 +31,11 @@ from samarl.env.factory import resolve_config
 from samarl.experiments import report as report_mod
 from samarl.experiments.defaults import DEMO_ALGO, DEMO_NUM_ENVS, DEMO_SEEDS, DEMO_STEPS
 from samarl.experiments.final_eval import (
-    evaluate_baseline, evaluate_run, final_eval_seed, metric_arrays, write_episode_replay,
+    evaluate_baseline,
+    evaluate_run,
+    final_eval_seed,
+    metric_arrays,
+    write_episode_replay,
 )
 from samarl.experiments.runs import EVAL_FINAL, read_json, read_scenario
 from samarl.experiments.stats import mean_ci
@@ -69,8 +73,10 @@ def _pooled(records: list[dict[str, Any]], key: str) -> np.ndarray:
 def comparison_table(learned: list[dict[str, Any]], references: Mapping[str, dict[str, Any]]) -> str:
     """Markdown: each metric's mean and 95 % interval over evaluation episodes (SA-MARL's episodes of
     every seed pooled)."""
-    columns = {"SA-MARL": learned, **{("SA-MARL shipped" if name == SHIPPED else name): [rec]
-                                       for name, rec in references.items()}}
+    columns = {
+        "SA-MARL": learned,
+        **{("SA-MARL shipped" if name == SHIPPED else name): [rec] for name, rec in references.items()},
+    }
     header = "| metric | " + " | ".join(columns) + " |"
     lines = [header, "|---|" + "---|" * len(columns)]
     for key, title, decimals in SHOWN:
@@ -100,8 +106,13 @@ def run_demo(
     overrides = dict(scenario_overrides or {})
     cfg = resolve_config(preset, overrides)
     grid = load_grid(
-        algos=[DEMO_ALGO], presets=[preset], seeds=list(seeds), steps=steps, num_envs=num_envs,
-        eval_episodes=episodes, scenario_set=overrides,
+        algos=[DEMO_ALGO],
+        presets=[preset],
+        seeds=list(seeds),
+        steps=steps,
+        num_envs=num_envs,
+        eval_episodes=episodes,
+        scenario_set=overrides,
         trainer_set={"eval_interval": max(steps // 8, num_envs), "checkpoint_interval": max(steps // 4, num_envs)},
     )
     log(f"training SA-MARL on {cfg.name}: {len(seeds)} seeds x {steps} env steps ({num_envs} worlds each)")
@@ -115,8 +126,10 @@ def run_demo(
         ref_dir = out / report_mod.REFERENCE_DIR / SHIPPED / cfg.name
         if not (ref_dir / EVAL_FINAL).exists():
             shutil.copytree(shipped, ref_dir, dirs_exist_ok=True)
-            log(f"evaluating the shipped SA-MARL policy ({read_json(ref_dir / 'run.json')['exported_from']['env_steps']:,} "
-                f"env steps of training) on the same worlds")
+            log(
+                f"evaluating the shipped SA-MARL policy ({read_json(ref_dir / 'run.json')['exported_from']['env_steps']:,} "
+                f"env steps of training) on the same worlds"
+            )
             evaluate_run(ref_dir, episodes=episodes, seed=final_eval_seed(seeds[0]), progress=progress)
         references[SHIPPED] = read_json(ref_dir / EVAL_FINAL)
     for policy in ("scripted", "random"):
@@ -124,8 +137,9 @@ def run_demo(
         if (ref_dir / EVAL_FINAL).exists():
             references[policy] = read_json(ref_dir / EVAL_FINAL)
         else:
-            references[policy] = evaluate_baseline(policy, ref_dir, cfg, episodes=episodes, seed=final_eval_seed(seeds[0]),
-                                                   progress=progress)
+            references[policy] = evaluate_baseline(
+                policy, ref_dir, cfg, episodes=episodes, seed=final_eval_seed(seeds[0]), progress=progress
+            )
     run_dirs = [out / DEMO_ALGO / cfg.name / f"seed{s}" for s in seeds]
     learned = [read_json(d / EVAL_FINAL) for d in run_dirs]
     table = comparison_table(learned, references)
@@ -133,10 +147,14 @@ def run_demo(
     written = report_mod.write_report(out, out / "report")
     sweep_data = report_mod.load_sweep(out, skip=out / "report")
     written["convergence_demo"] = figures.plot_convergence(
-        report_mod.convergence_panels(sweep_data, [[cfg.name]]), out / "convergence", report_mod.CONVERGENCE_CAPTION)
+        report_mod.convergence_panels(sweep_data, [[cfg.name]]), out / "convergence", report_mod.CONVERGENCE_CAPTION
+    )
     written["replay"] = [write_episode_replay(run_dirs[0], 0, out / "replay.html", progress=progress)]
-    written["replay_scripted"] = [write_episode_replay(out / report_mod.REFERENCE_DIR / "scripted" / cfg.name, 0,
-                                                       out / "replay_scripted.html", progress=progress)]
+    written["replay_scripted"] = [
+        write_episode_replay(
+            out / report_mod.REFERENCE_DIR / "scripted" / cfg.name, 0, out / "replay_scripted.html", progress=progress
+        )
+    ]
     return {"table": table, "written": written, "runs": [str(d) for d in run_dirs]}
 
 

@@ -26,11 +26,16 @@ CHECKPOINT = "checkpoint.pt"
 EVAL_FINAL = "eval_final.json"
 TRAJECTORIES = "trajectories.npz"
 
-DAMAGED = ("samarl writes whole files and whole lines, so it was changed outside samarl: restore it from a "
-           "copy, or write it again ({remedy})")
+DAMAGED = (
+    "samarl writes whole files and whole lines, so it was changed outside samarl: restore it from a "
+    "copy, or write it again ({remedy})"
+)
 REMEDIES = {
-    RUN_JSON: "train the run again", SCENARIO_JSON: "train the run again", "eval.jsonl": "train the run again",
-    "episodes.jsonl": "train the run again", EVAL_FINAL: "`samarl eval RUN`",
+    RUN_JSON: "train the run again",
+    SCENARIO_JSON: "train the run again",
+    "eval.jsonl": "train the run again",
+    "episodes.jsonl": "train the run again",
+    EVAL_FINAL: "`samarl eval RUN`",
     TRAJECTORIES: "delete it; `samarl view RUN` or `samarl eval RUN` records the episodes again",
 }
 
@@ -110,8 +115,9 @@ def read_jsonl(path: str | os.PathLike, required: Sequence[str] = ()) -> list[di
         except json.JSONDecodeError:
             record = None
         if not isinstance(record, dict) or any(key not in record for key in required):
-            raise damaged(path, f"line {k} is not a JSON object with {', '.join(map(repr, required)) or 'fields'}: "
-                                f"{line[:60]!r}")
+            raise damaged(
+                path, f"line {k} is not a JSON object with {', '.join(map(repr, required)) or 'fields'}: {line[:60]!r}"
+            )
         records.append(record)
     return records
 

@@ -33,8 +33,19 @@ from samarl.env.scripted import ScriptedController, uniform_random_policy
 from samarl.env.tracking_env import TrackingEnv
 from samarl.experiments.evaluate import RECORDED, Policy, run_episodes
 from samarl.experiments.runs import (
-    CHECKPOINT, EVAL_FINAL, SCENARIO_JSON, TRAJECTORIES, RunError, finite_or_none, load_policy, read_json,
-    read_npz, read_scenario, training_seed, write_json_atomic, write_npz_atomic,
+    CHECKPOINT,
+    EVAL_FINAL,
+    SCENARIO_JSON,
+    TRAJECTORIES,
+    RunError,
+    finite_or_none,
+    load_policy,
+    read_json,
+    read_npz,
+    read_scenario,
+    training_seed,
+    write_json_atomic,
+    write_npz_atomic,
 )
 from samarl.experiments.stats import mean_ci
 from samarl.experiments.train import EVAL_SEED_OFFSET
@@ -61,8 +72,10 @@ def check_eval_seed(seed: int, train_seed: int) -> None:
         EVAL_SEED_OFFSET + train_seed: "the in-training evaluation seed",
     }
     if seed in used:
-        raise ConfigError(f"evaluation seed {seed} is {used[seed]} of this run (training seed {train_seed}); "
-                          f"choose another, e.g. the default {final_eval_seed(train_seed)}")
+        raise ConfigError(
+            f"evaluation seed {seed} is {used[seed]} of this run (training seed {train_seed}); "
+            f"choose another, e.g. the default {final_eval_seed(train_seed)}"
+        )
 
 
 def baseline_policy(name: str, seed: int) -> PolicyFactory:
@@ -75,16 +88,24 @@ def baseline_policy(name: str, seed: int) -> PolicyFactory:
 
 
 def run_final_episodes(
-    cfg: ScenarioConfig, make_policy: PolicyFactory, *, episodes: int, seed: int, record: bool,
-    device: str = "cpu", progress: bool = True, label: str = "eval",
+    cfg: ScenarioConfig,
+    make_policy: PolicyFactory,
+    *,
+    episodes: int,
+    seed: int,
+    record: bool,
+    device: str = "cpu",
+    progress: bool = True,
+    label: str = "eval",
 ) -> tuple[dict[str, np.ndarray], dict[str, np.ndarray] | None]:
     """One episode in each of `episodes` worlds reset with `seed`; a progress bar over the steps."""
     if episodes < 1:
         raise ConfigError(f"episodes must be at least 1, got {episodes}")
     env = TrackingEnv(cfg, num_envs=episodes, device=device, seed=seed)
     policy = make_policy(env)
-    bar = tqdm(total=episodes * cfg.episode.max_steps, unit="step", desc=label,
-               disable=not progress, dynamic_ncols=True)
+    bar = tqdm(
+        total=episodes * cfg.episode.max_steps, unit="step", desc=label, disable=not progress, dynamic_ncols=True
+    )
 
     def stepping(obs: torch.Tensor) -> torch.Tensor:
         actions = policy(obs)
@@ -97,9 +118,17 @@ def run_final_episodes(
         bar.close()
 
 
-def _write_evaluation(out_dir: Path, *, policy: str, cfg: ScenarioConfig, episodes: int, seed: int,
-                      checkpoint_env_steps: int, metrics: dict[str, np.ndarray],
-                      traj: dict[str, np.ndarray] | None) -> dict[str, Any]:
+def _write_evaluation(
+    out_dir: Path,
+    *,
+    policy: str,
+    cfg: ScenarioConfig,
+    episodes: int,
+    seed: int,
+    checkpoint_env_steps: int,
+    metrics: dict[str, np.ndarray],
+    traj: dict[str, np.ndarray] | None,
+) -> dict[str, Any]:
     """trajectories.npz first, eval_final.json last: an eval_final.json that exists is whole."""
     out_dir.mkdir(parents=True, exist_ok=True)
     if traj is not None:
@@ -109,8 +138,12 @@ def _write_evaluation(out_dir: Path, *, policy: str, cfg: ScenarioConfig, episod
     summary = {}
     for name, values in metrics.items():
         s = mean_ci(values)
-        summary[name] = {"mean": finite_or_none(s.mean), "lo": finite_or_none(s.low),
-                         "hi": finite_or_none(s.high), "n": s.n}
+        summary[name] = {
+            "mean": finite_or_none(s.mean),
+            "lo": finite_or_none(s.low),
+            "hi": finite_or_none(s.high),
+            "n": s.n,
+        }
     record = {
         "policy": policy,
         "scenario": cfg.name,
@@ -126,8 +159,13 @@ def _write_evaluation(out_dir: Path, *, policy: str, cfg: ScenarioConfig, episod
 
 
 def evaluate_run(
-    run_dir: str | os.PathLike, *, episodes: int = DEFAULT_EPISODES, seed: int | None = None,
-    trajectories: bool = True, device: str = "cpu", progress: bool = True,
+    run_dir: str | os.PathLike,
+    *,
+    episodes: int = DEFAULT_EPISODES,
+    seed: int | None = None,
+    trajectories: bool = True,
+    device: str = "cpu",
+    progress: bool = True,
 ) -> dict[str, Any]:
     """The final evaluation of a trained run, written to run_dir/eval_final.json (returned)."""
     run_dir = Path(run_dir)
@@ -142,15 +180,38 @@ def evaluate_run(
             raise RunError(f"{run_dir}: scenario.json gives {env.spec}, the checkpoint was trained for {algo.spec}")
         return lambda obs: algo.act(obs, None, deterministic=True)
 
-    metrics, traj = run_final_episodes(cfg, learned, episodes=episodes, seed=seed, record=trajectories,
-                                       device=device, progress=progress, label=f"eval {algo.name}")
-    return _write_evaluation(run_dir, policy=algo.name, cfg=cfg, episodes=episodes, seed=seed,
-                             checkpoint_env_steps=env_steps, metrics=metrics, traj=traj)
+    metrics, traj = run_final_episodes(
+        cfg,
+        learned,
+        episodes=episodes,
+        seed=seed,
+        record=trajectories,
+        device=device,
+        progress=progress,
+        label=f"eval {algo.name}",
+    )
+    return _write_evaluation(
+        run_dir,
+        policy=algo.name,
+        cfg=cfg,
+        episodes=episodes,
+        seed=seed,
+        checkpoint_env_steps=env_steps,
+        metrics=metrics,
+        traj=traj,
+    )
 
 
 def evaluate_baseline(
-    policy: str, out_dir: str | os.PathLike, cfg: ScenarioConfig, *, episodes: int = DEFAULT_EPISODES,
-    seed: int = FINAL_EVAL_SEED_OFFSET, trajectories: bool = True, device: str = "cpu", progress: bool = True,
+    policy: str,
+    out_dir: str | os.PathLike,
+    cfg: ScenarioConfig,
+    *,
+    episodes: int = DEFAULT_EPISODES,
+    seed: int = FINAL_EVAL_SEED_OFFSET,
+    trajectories: bool = True,
+    device: str = "cpu",
+    progress: bool = True,
 ) -> dict[str, Any]:
     """A reference controller on `cfg`, written like a run's final evaluation (plus scenario.json).
     The default seed gives the worlds of the final evaluation of training seed 0."""
@@ -158,12 +219,28 @@ def evaluate_baseline(
     if (out_dir / CHECKPOINT).exists():
         raise ConfigError(f"{out_dir} is a training run: write the {policy} baseline to a directory of its own")
     make_policy = baseline_policy(policy, seed)
-    metrics, traj = run_final_episodes(cfg, make_policy, episodes=episodes, seed=seed, record=trajectories,
-                                       device=device, progress=progress, label=f"eval {policy}")
+    metrics, traj = run_final_episodes(
+        cfg,
+        make_policy,
+        episodes=episodes,
+        seed=seed,
+        record=trajectories,
+        device=device,
+        progress=progress,
+        label=f"eval {policy}",
+    )
     out_dir.mkdir(parents=True, exist_ok=True)
     write_json_atomic(out_dir / SCENARIO_JSON, cfg.model_dump(mode="json"))
-    return _write_evaluation(out_dir, policy=policy, cfg=cfg, episodes=episodes, seed=seed,
-                             checkpoint_env_steps=0, metrics=metrics, traj=traj)
+    return _write_evaluation(
+        out_dir,
+        policy=policy,
+        cfg=cfg,
+        episodes=episodes,
+        seed=seed,
+        checkpoint_env_steps=0,
+        metrics=metrics,
+        traj=traj,
+    )
 
 
 def metric_arrays(record: dict[str, Any]) -> dict[str, np.ndarray]:
@@ -176,23 +253,38 @@ def ensure_trajectories(run_dir: str | os.PathLike, *, device: str = "cpu", prog
     with the episodes and seed of an existing eval_final.json, else with the defaults."""
     run_dir = Path(run_dir)
     if not run_dir.is_dir():
-        raise RunError(f"{run_dir} does not exist" if not run_dir.exists() else f"{run_dir} is a file, not a run directory")
+        raise RunError(
+            f"{run_dir} does not exist" if not run_dir.exists() else f"{run_dir} is a file, not a run directory"
+        )
     if (run_dir / TRAJECTORIES).exists() and (run_dir / EVAL_FINAL).exists():
         return read_json(run_dir / EVAL_FINAL)
     previous = read_json(run_dir / EVAL_FINAL) if (run_dir / EVAL_FINAL).exists() else None
     if previous is not None and previous["policy"] in BASELINE_POLICIES:
-        return evaluate_baseline(previous["policy"], run_dir, read_scenario(run_dir), episodes=previous["episodes"],
-                                 seed=previous["seed"], device=device, progress=progress)
+        return evaluate_baseline(
+            previous["policy"],
+            run_dir,
+            read_scenario(run_dir),
+            episodes=previous["episodes"],
+            seed=previous["seed"],
+            device=device,
+            progress=progress,
+        )
     if not (run_dir / CHECKPOINT).exists():
-        raise RunError(f"{run_dir} has neither trajectories.npz nor a checkpoint to evaluate: "
-                       f"run `samarl eval` or `samarl train` on it first")
+        raise RunError(
+            f"{run_dir} has neither trajectories.npz nor a checkpoint to evaluate: "
+            f"run `samarl eval` or `samarl train` on it first"
+        )
     kwargs = {} if previous is None else {"episodes": previous["episodes"], "seed": previous["seed"]}
     return evaluate_run(run_dir, device=device, progress=progress, **kwargs)
 
 
 def write_episode_replay(
-    run_dir: str | os.PathLike, episode: int = 0, out: str | os.PathLike | None = None, *,
-    device: str = "cpu", progress: bool = True,
+    run_dir: str | os.PathLike,
+    episode: int = 0,
+    out: str | os.PathLike | None = None,
+    *,
+    device: str = "cpu",
+    progress: bool = True,
 ) -> Path:
     """The interactive 3-D replay (samarl.viz.replay) of evaluated episode `episode` of `run_dir`.
 
@@ -207,8 +299,10 @@ def write_episode_replay(
     env = TrackingEnv(read_scenario(run_dir), num_envs=episodes, device=device, seed=seed)
     env.reset(seed=seed)
     if not np.array_equal(env.auv.pos.cpu().numpy(), traj["auv_pos"][0]):
-        raise RunError(f"{run_dir / TRAJECTORIES} does not start in the worlds of seed {seed} that eval_final.json "
-                       f"names; evaluate again (`samarl eval`)")
+        raise RunError(
+            f"{run_dir / TRAJECTORIES} does not start in the worlds of seed {seed} that eval_final.json "
+            f"names; evaluate again (`samarl eval`)"
+        )
     title = f"{record['policy']} on {record['scenario']}, episode {episode} (seed {seed})"
     scene = scene_from_episode(env, traj, episode, title=title)
     path = Path(out) if out is not None else run_dir / f"replay_episode{episode}.html"
@@ -216,7 +310,16 @@ def write_episode_replay(
 
 
 __all__ = [
-    "FINAL_EVAL_SEED_OFFSET", "DEFAULT_EPISODES", "BASELINE_POLICIES", "final_eval_seed", "check_eval_seed",
-    "baseline_policy", "run_final_episodes", "evaluate_run", "evaluate_baseline", "metric_arrays",
-    "ensure_trajectories", "write_episode_replay",
+    "FINAL_EVAL_SEED_OFFSET",
+    "DEFAULT_EPISODES",
+    "BASELINE_POLICIES",
+    "final_eval_seed",
+    "check_eval_seed",
+    "baseline_policy",
+    "run_final_episodes",
+    "evaluate_run",
+    "evaluate_baseline",
+    "metric_arrays",
+    "ensure_trajectories",
+    "write_episode_replay",
 ]

@@ -113,16 +113,26 @@ def finetune(algo, env, config: "ImitationConfig", seed: int, log=None) -> None:
                 continue
             for group, rate in zip(groups, rates):
                 group["lr"] = 0.0 if phase == "critic" else rate
-            cfg = TrainerConfig(total_env_steps=steps, num_envs=env.num_envs, warmup_steps=0, eval_interval=0,
-                                updates_per_step=config.updates_per_step, checkpoint_interval=0, seed=seed,
-                                run_dir=str(Path(run_dir) / phase), progress=False)
+            cfg = TrainerConfig(
+                total_env_steps=steps,
+                num_envs=env.num_envs,
+                warmup_steps=0,
+                eval_interval=0,
+                updates_per_step=config.updates_per_step,
+                checkpoint_interval=0,
+                seed=seed,
+                run_dir=str(Path(run_dir) / phase),
+                progress=False,
+            )
             trainer = Trainer(cfg, algo, env)
             try:
                 summary = trainer.train()
             finally:
                 trainer.close()
             if log is not None:
-                log(f"{algo.name} seed {seed} fine-tuning, {phase} updated: {steps} steps, {summary.get('updates')} updates")
+                log(
+                    f"{algo.name} seed {seed} fine-tuning, {phase} updated: {steps} steps, {summary.get('updates')} updates"
+                )
     for group, rate in zip(groups, rates):
         group["lr"] = rate
 
@@ -194,8 +204,16 @@ def imitation_loss(actor: nn.Module, obs: torch.Tensor, labels: torch.Tensor, n_
     return (actor_action(actor, sets) - labels.reshape(sets.shape[0], n_agents, -1)).pow(2).mean()
 
 
-def _fit(actor: nn.Module, optim: torch.optim.Optimizer, obs: torch.Tensor, labels: torch.Tensor,
-         n_agents: int, epochs: int, batch_size: int, generator: torch.Generator) -> float:
+def _fit(
+    actor: nn.Module,
+    optim: torch.optim.Optimizer,
+    obs: torch.Tensor,
+    labels: torch.Tensor,
+    n_agents: int,
+    epochs: int,
+    batch_size: int,
+    generator: torch.Generator,
+) -> float:
     """Minibatch regression of the actor's deterministic action onto the labels; returns the mean
     loss of the last epoch. Rows are grouped back into whole [N, O] agent sets, because the
     actor's input carries the agent's one-hot."""
@@ -207,7 +225,7 @@ def _fit(actor: nn.Module, optim: torch.optim.Optimizer, obs: torch.Tensor, labe
         order = torch.randperm(sets.shape[0], generator=generator)
         total, count = 0.0, 0
         for i in range(0, len(order), per_batch):
-            idx = order[i:i + per_batch]
+            idx = order[i : i + per_batch]
             loss = imitation_loss(actor, sets[idx], targets[idx], n_agents)
             optim.zero_grad(set_to_none=True)
             loss.backward()
@@ -250,18 +268,29 @@ def dagger(algo, env, config: ImitationConfig, seed: int, log=None) -> dict[str,
             with torch.no_grad():
                 untrained_loss = float(imitation_loss(actor, obs, labels, env.n_agents))
             zero_action_loss = float(labels.pow(2).mean())
-        loss = _fit(actor, optim, torch.cat(obs_all), torch.cat(label_all), env.n_agents, config.epochs,
-                    config.batch_size, generator)
+        loss = _fit(
+            actor,
+            optim,
+            torch.cat(obs_all),
+            torch.cat(label_all),
+            env.n_agents,
+            config.epochs,
+            config.batch_size,
+            generator,
+        )
         losses.append(loss)
         if log is not None:
             scale = f" (untrained {untrained_loss:.4f}, zero action {zero_action_loss:.4f})" if round_index == 0 else ""
-            log(f"{algo.name} seed {seed} round {round_index}: {sum(len(o) for o in obs_all)} rows, "
-                f"loss {loss:.5f}{scale}")
+            log(
+                f"{algo.name} seed {seed} round {round_index}: {sum(len(o) for o in obs_all)} rows, "
+                f"loss {loss:.5f}{scale}"
+            )
     return {"losses": losses, "untrained_loss": untrained_loss, "zero_action_loss": zero_action_loss}
 
 
-def imitate(algo_name: str, seed: int, config: ImitationConfig | None = None, log=None,
-            scripted: dict[str, float] | None = None) -> dict[str, Any]:
+def imitate(
+    algo_name: str, seed: int, config: ImitationConfig | None = None, log=None, scripted: dict[str, float] | None = None
+) -> dict[str, Any]:
     """Fit `algo_name`'s actor (`build_imitator`) to the scripted controller (`dagger`), optionally
     fine-tune it (`finetune`), and evaluate it and the scripted controller on the same worlds.
     Returns `dagger`'s losses and the policies' SPEC §10 metrics (means over the evaluation
@@ -277,7 +306,14 @@ def imitate(algo_name: str, seed: int, config: ImitationConfig | None = None, lo
     imitated = _metrics(eval_env, lambda obs: algo.act(obs, None, deterministic=True), eval_seed)
     if scripted is None:
         scripted = _metrics(eval_env, ScriptedController.for_env(eval_env), eval_seed)
-    out = {"algo": algo_name, "seed": seed, "eval_seed": eval_seed, **fitted, "imitation": imitated, "scripted": scripted}
+    out = {
+        "algo": algo_name,
+        "seed": seed,
+        "eval_seed": eval_seed,
+        **fitted,
+        "imitation": imitated,
+        "scripted": scripted,
+    }
     if c.finetunes:
         finetune(algo, env, c, seed, log)
         out["finetuned"] = _metrics(eval_env, lambda obs: algo.act(obs, None, deterministic=True), eval_seed)
@@ -312,8 +348,12 @@ def summary_table(results: Sequence[dict[str, Any]]) -> str:
 def main(argv: Sequence[str] | None = None) -> list[dict[str, Any]]:
     defaults = ImitationConfig()
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("--algo", action="append", choices=sorted(ALGORITHMS),
-                   help="algorithm whose actor imitates (repeatable; default samarl)")
+    p.add_argument(
+        "--algo",
+        action="append",
+        choices=sorted(ALGORITHMS),
+        help="algorithm whose actor imitates (repeatable; default samarl)",
+    )
     p.add_argument("--preset", default=defaults.preset)
     p.add_argument("--seeds", default="0,1,2", help="comma-separated seeds")
     p.add_argument("--rounds", type=int, default=defaults.rounds)
@@ -321,16 +361,38 @@ def main(argv: Sequence[str] | None = None) -> list[dict[str, Any]]:
     p.add_argument("--num-envs", type=int, default=defaults.num_envs)
     p.add_argument("--epochs", type=int, default=defaults.epochs)
     p.add_argument("--episodes", type=int, default=defaults.episodes)
-    p.add_argument("--critic-warmup-steps", type=int, default=defaults.critic_warmup_steps,
-                   help="then fine-tune: environment steps of updates with the actor frozen (off-policy algorithms)")
-    p.add_argument("--finetune-steps", type=int, default=defaults.finetune_steps,
-                   help="then environment steps of the algorithm's own updates, actor included")
-    p.add_argument("--updates-per-step", type=float, default=defaults.updates_per_step,
-                   help="fine-tuning: algorithm updates per batched environment step")
-    p.add_argument("--set", action="append", default=[], metavar="SECTION.FIELD=VALUE",
-                   help="scenario override, as for `samarl evaluate` (repeatable)")
-    p.add_argument("--algo-set", action="append", default=[], metavar="KEY=VALUE",
-                   help="algorithm configuration override, as for `samarl train` (repeatable)")
+    p.add_argument(
+        "--critic-warmup-steps",
+        type=int,
+        default=defaults.critic_warmup_steps,
+        help="then fine-tune: environment steps of updates with the actor frozen (off-policy algorithms)",
+    )
+    p.add_argument(
+        "--finetune-steps",
+        type=int,
+        default=defaults.finetune_steps,
+        help="then environment steps of the algorithm's own updates, actor included",
+    )
+    p.add_argument(
+        "--updates-per-step",
+        type=float,
+        default=defaults.updates_per_step,
+        help="fine-tuning: algorithm updates per batched environment step",
+    )
+    p.add_argument(
+        "--set",
+        action="append",
+        default=[],
+        metavar="SECTION.FIELD=VALUE",
+        help="scenario override, as for `samarl evaluate` (repeatable)",
+    )
+    p.add_argument(
+        "--algo-set",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="algorithm configuration override, as for `samarl train` (repeatable)",
+    )
     p.add_argument("--json", metavar="PATH", help="also write the results as JSON")
     args = p.parse_args(argv)
     torch.set_num_threads(1)  # as the trainer runs
@@ -339,12 +401,19 @@ def main(argv: Sequence[str] | None = None) -> list[dict[str, Any]]:
     except ValueError:
         p.error(f"--seeds {args.seeds!r}: give comma-separated integers, e.g. 0,1,2")
     try:  # a bad setting or scenario fails here, before any work, with what was wrong
-        config = ImitationConfig(preset=args.preset, num_envs=args.num_envs, rounds=args.rounds,
-                                 steps_per_round=args.steps_per_round, epochs=args.epochs, episodes=args.episodes,
-                                 critic_warmup_steps=args.critic_warmup_steps, finetune_steps=args.finetune_steps,
-                                 updates_per_step=args.updates_per_step,
-                                 overrides=dict(parse_cli_override(text) for text in args.set),
-                                 algo_overrides=dict(parse_cli_override(text) for text in args.algo_set))
+        config = ImitationConfig(
+            preset=args.preset,
+            num_envs=args.num_envs,
+            rounds=args.rounds,
+            steps_per_round=args.steps_per_round,
+            epochs=args.epochs,
+            episodes=args.episodes,
+            critic_warmup_steps=args.critic_warmup_steps,
+            finetune_steps=args.finetune_steps,
+            updates_per_step=args.updates_per_step,
+            overrides=dict(parse_cli_override(text) for text in args.set),
+            algo_overrides=dict(parse_cli_override(text) for text in args.algo_set),
+        )
         resolve_config(config.preset, config.overrides)
         for algo in args.algo or ["samarl"]:
             check_finetune(algo, config)
@@ -356,8 +425,10 @@ def main(argv: Sequence[str] | None = None) -> list[dict[str, Any]]:
         for seed in seeds:
             reference = next((r["scripted"] for r in results if r["seed"] == seed), None)
             results.append(imitate(algo, seed, config, log=print, scripted=reference))
-    print(f"\n{args.preset}: {config.rounds} rounds of {config.steps_per_round} steps x {config.num_envs} worlds, "
-          f"{config.episodes} evaluation worlds per seed (seed 2,000,000 + seed)\n")
+    print(
+        f"\n{args.preset}: {config.rounds} rounds of {config.steps_per_round} steps x {config.num_envs} worlds, "
+        f"{config.episodes} evaluation worlds per seed (seed 2,000,000 + seed)\n"
+    )
     print(summary_table(results))
     if args.json:
         write_json_atomic(args.json, {"config": asdict(config), "results": results})

@@ -34,10 +34,19 @@ PAPER_SETTINGS: dict[str, dict] = {
     # 7e-4 without annealing, gradient clip 10, 64-unit ReLU layers, entropy 0.01, no observation or
     # reward normalisation (value normalisation and the clipped value loss on, as in the paper).
     "mappo": {
-        "rollout_length": 25, "ppo_epochs": 10, "num_minibatches": 1, "entropy_coef": 0.01,
-        "actor_lr": 7e-4, "critic_lr": 7e-4, "anneal_lr": False, "max_grad_norm": 10.0,
-        "hidden": [64, 64], "critic_hidden": [64, 64], "activation": "relu",
-        "normalize_observations": False, "normalize_rewards": False,
+        "rollout_length": 25,
+        "ppo_epochs": 10,
+        "num_minibatches": 1,
+        "entropy_coef": 0.01,
+        "actor_lr": 7e-4,
+        "critic_lr": 7e-4,
+        "anneal_lr": False,
+        "max_grad_norm": 10.0,
+        "hidden": [64, 64],
+        "critic_hidden": [64, 64],
+        "activation": "relu",
+        "normalize_observations": False,
+        "normalize_rewards": False,
     },
 }
 """Settings of the authors' MPE runs for algorithms whose configuration file is tuned for the tracking task."""
@@ -71,17 +80,27 @@ def run_seed(
     eval_env = make_mpe_env("simple_spread_v3", num_envs=10, seed=EVAL_SEED_OFFSET + seed)
     # off-policy algorithms keep every transition; on-policy ones (MAPPO, MA-A3C) have no replay
     replay = {"buffer_size": env_steps} if "buffer_size" in algorithm_class(algorithm).config_class.model_fields else {}
-    algo = make_algorithm(algorithm, env.spec, {**replay, **PAPER_SETTINGS.get(algorithm, {}), **(overrides or {})},
-                          seed=seed)
+    algo = make_algorithm(
+        algorithm, env.spec, {**replay, **PAPER_SETTINGS.get(algorithm, {}), **(overrides or {})}, seed=seed
+    )
     cfg = TrainerConfig(
-        total_env_steps=env_steps, num_envs=num_envs, warmup_steps=warmup, updates_per_step=updates_per_step,
-        eval_interval=eval_interval, eval_episodes=eval_episodes, checkpoint_interval=0, seed=seed,
-        run_dir=str(Path(run_root) / algorithm / f"seed{seed}"), progress=False,
+        total_env_steps=env_steps,
+        num_envs=num_envs,
+        warmup_steps=warmup,
+        updates_per_step=updates_per_step,
+        eval_interval=eval_interval,
+        eval_episodes=eval_episodes,
+        checkpoint_interval=0,
+        seed=seed,
+        run_dir=str(Path(run_root) / algorithm / f"seed{seed}"),
+        progress=False,
     )
     trainer = Trainer(cfg, algo, env, evaluate=return_evaluator(eval_env, EVAL_SEED_OFFSET + seed))
     summary = trainer.train()
     trainer.close()
-    random_return = evaluate_returns(eval_env, UniformPolicy(env.spec.act_dim, seed), eval_episodes, EVAL_SEED_OFFSET + seed)
+    random_return = evaluate_returns(
+        eval_env, UniformPolicy(env.spec.act_dim, seed), eval_episodes, EVAL_SEED_OFFSET + seed
+    )
     return {
         "seed": seed,
         "return_mean": summary["last_eval"]["return_mean"],
@@ -108,8 +127,13 @@ def main(argv: list[str] | None = None) -> int:
     overrides = dict(parse_cli_override(text) for text in (args.overrides or []))
     torch.set_num_threads(1)
     started = time.time()
-    protocol = {k: getattr(args, k) for k in ("env_steps", "num_envs", "warmup", "updates_per_step", "eval_interval", "eval_episodes")}
-    runs = [run_seed(args.algorithm, seed, **protocol, run_root=args.run_root, overrides=overrides) for seed in args.seeds]
+    protocol = {
+        k: getattr(args, k)
+        for k in ("env_steps", "num_envs", "warmup", "updates_per_step", "eval_interval", "eval_episodes")
+    }
+    runs = [
+        run_seed(args.algorithm, seed, **protocol, run_root=args.run_root, overrides=overrides) for seed in args.seeds
+    ]
     finals = np.array([r["return_mean"] for r in runs])
     result = {
         "algorithm": args.algorithm,

@@ -54,7 +54,9 @@ def run_ray(specs: list[RunSpec], report: Callable[[RunOutcome], None], *, addre
                 try:
                     outcome = ray.get(ref)
                 except Exception as exc:  # noqa: BLE001 - the task's worker died: report it, go on
-                    outcome = RunOutcome(spec.name, "failed", 0.0, None, f"Ray task failed: {type(exc).__name__}: {exc}")
+                    outcome = RunOutcome(
+                        spec.name, "failed", 0.0, None, f"Ray task failed: {type(exc).__name__}: {exc}"
+                    )
                 report(outcome)
     finally:
         if connected_here:

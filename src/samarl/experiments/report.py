@@ -150,8 +150,10 @@ def _read_episodes(path: Path) -> np.ndarray:
     return np.array([ret for _, ret in records], dtype=float)
 
 
-FINAL_FORMAT = ('{"episodes": E, "seed": s, "checkpoint_env_steps": n, "metrics": {name: [E floats]}, '
-                '"summary": {...}} with metrics.accuracy')
+FINAL_FORMAT = (
+    '{"episodes": E, "seed": s, "checkpoint_env_steps": n, "metrics": {name: [E floats]}, '
+    '"summary": {...}} with metrics.accuracy'
+)
 
 
 def _validate_final(path: Path, data: Any) -> dict[str, Any]:
@@ -159,7 +161,11 @@ def _validate_final(path: Path, data: Any) -> dict[str, Any]:
     if not isinstance(data, dict) or not isinstance(data.get("metrics"), dict):
         raise ReportError(f"{path}: expected {expected}")
     for name, values in data["metrics"].items():
-        if not isinstance(values, list) or not values or not all(isinstance(v, (int, float)) or v is None for v in values):
+        if (
+            not isinstance(values, list)
+            or not values
+            or not all(isinstance(v, (int, float)) or v is None for v in values)
+        ):
             raise ReportError(f"{path}: metrics.{name} must be a non-empty list of numbers; expected {expected}")
         if "episodes" in data and len(values) != data["episodes"]:
             raise ReportError(f"{path}: metrics.{name} has {len(values)} values for episodes={data['episodes']}")
@@ -173,10 +179,14 @@ def _load_run(algorithm: str, preset_dir: Path, seed: int, path: Path) -> Run:
     if not isinstance(meta, dict):
         raise ReportError(f"{path / 'run.json'}: expected a JSON object")
     if meta.get("algorithm", algorithm) != algorithm:
-        raise ReportError(f"{path / 'run.json'}: algorithm {meta['algorithm']!r} does not match its folder {algorithm!r}")
+        raise ReportError(
+            f"{path / 'run.json'}: algorithm {meta['algorithm']!r} does not match its folder {algorithm!r}"
+        )
     preset = normalize_preset(preset_dir.name)
     if "preset" in meta and normalize_preset(str(meta["preset"])) != preset:
-        raise ReportError(f"{path / 'run.json'}: preset {meta['preset']!r} does not match its folder {preset_dir.name!r}")
+        raise ReportError(
+            f"{path / 'run.json'}: preset {meta['preset']!r} does not match its folder {preset_dir.name!r}"
+        )
     scenario = _read_json(path / "scenario.json", "the resolved scenario configuration")
     final_path = path / "eval_final.json"
     final = _validate_final(final_path, _read_json(final_path, FINAL_FORMAT)) if final_path.exists() else None
@@ -197,8 +207,11 @@ def _sweep_seconds(root: Path) -> dict[str, float]:
     runs = data.get("runs") if isinstance(data, dict) else None
     if not isinstance(runs, list):
         raise ReportError(f"{path}: expected an object with a list 'runs'")
-    return {Path(e["path"]).as_posix(): float(e["seconds"]) for e in runs
-            if isinstance(e, dict) and isinstance(e.get("path"), str) and isinstance(e.get("seconds"), (int, float))}
+    return {
+        Path(e["path"]).as_posix(): float(e["seconds"])
+        for e in runs
+        if isinstance(e, dict) and isinstance(e.get("path"), str) and isinstance(e.get("seconds"), (int, float))
+    }
 
 
 def load_sweep(root: str | os.PathLike, skip: str | os.PathLike | None = None) -> Sweep:
@@ -246,7 +259,9 @@ def _finite_mean(values) -> float:
 
 def per_seed(runs: list[Run], metric: str) -> list[float]:
     """One value per complete seed: the mean over its final-evaluation episodes."""
-    return [_finite_mean(r.final["metrics"][metric]) for r in runs if r.final is not None and metric in r.final["metrics"]]
+    return [
+        _finite_mean(r.final["metrics"][metric]) for r in runs if r.final is not None and metric in r.final["metrics"]
+    ]
 
 
 @dataclasses.dataclass(frozen=True)
@@ -332,8 +347,13 @@ def convergence_curve(seed_returns: list[np.ndarray], width: int) -> Curve | Non
     n_bins = sorted((len(p) for p in per), reverse=True)[MIN_SEEDS - 1]
     summaries = [mean_ci([p[k] for p in per if len(p) > k]) for k in range(n_bins)]
     x = (np.arange(n_bins) + 0.5) * width
-    return Curve(x, np.array([s.mean for s in summaries]), np.array([s.low for s in summaries]),
-                 np.array([s.high for s in summaries]), len(per))
+    return Curve(
+        x,
+        np.array([s.mean for s in summaries]),
+        np.array([s.low for s in summaries]),
+        np.array([s.high for s in summaries]),
+        len(per),
+    )
 
 
 def _scale_title(preset: str) -> str:
@@ -392,7 +412,10 @@ def _span(values: list, decimals: int = 0) -> str:
     if not values:
         return "—"
     lo, hi = min(values), max(values)
-    fmt = (lambda v: f"{v:,.{decimals}f}")
+
+    def fmt(v: float) -> str:
+        return f"{v:,.{decimals}f}"
+
     return fmt(lo) if lo == hi else f"{fmt(lo)}–{fmt(hi)}"
 
 
@@ -412,10 +435,15 @@ def _json_number(x: float) -> float | None:
 def _snapshot_run(sweep: Sweep, scale: str) -> Run | None:
     """SA-MARL seed 0 where it recorded trajectories, else the first algorithm (calm first)."""
     order = {a: k for k, a in enumerate(sweep.algorithms())}
-    candidates = [r for r in sweep.runs if r.preset.partition("-")[0] == scale and (r.path / "trajectories.npz").exists()]
+    candidates = [
+        r for r in sweep.runs if r.preset.partition("-")[0] == scale and (r.path / "trajectories.npz").exists()
+    ]
     if not candidates:
         return None
-    return min(candidates, key=lambda r: (order[r.algorithm], r.seed != 0, r.seed, r.preset.partition("-")[2] != "calm", r.preset))
+    return min(
+        candidates,
+        key=lambda r: (order[r.algorithm], r.seed != 0, r.seed, r.preset.partition("-")[2] != "calm", r.preset),
+    )
 
 
 def snapshot_scene(run: Run):
@@ -448,8 +476,10 @@ def snapshot_scene(run: Run):
     env = TrackingEnv(cfg, num_envs=worlds, seed=seed)
     env.reset(seed=seed)
     if not np.allclose(env.auv.pos.cpu().numpy(), traj["auv_pos"][0], atol=1e-3):
-        raise ReportError(f"{path}: the worlds regenerated from scenario.json with seed {seed} do not start where "
-                          "the recording starts, so terrain and obstacles cannot be drawn")
+        raise ReportError(
+            f"{path}: the worlds regenerated from scenario.json with seed {seed} do not start where "
+            "the recording starts, so terrain and obstacles cannot be drawn"
+        )
     title = f"{figures.label(run.algorithm)}, {run.preset}, seed {run.seed}: evaluation episode 0"
     return scene_from_episode(env, traj, 0, title=title)
 
@@ -490,13 +520,17 @@ def write_report(root: str | os.PathLike, out: str | os.PathLike | None = None) 
     # (a) convergence: the paper's six panels, presets beyond them in a second figure
     paper_rows = [[f"{s}-{c}" for s in PAPER_SCALES] for c in CONDITIONS]
     written["convergence"] = figures.plot_convergence(
-        convergence_panels(sweep, paper_rows), out / "convergence", CONVERGENCE_CAPTION)
-    beyond = [p for p in preset_order({r.preset for r in sweep.runs}) if p not in {q for row in paper_rows for q in row}]
+        convergence_panels(sweep, paper_rows), out / "convergence", CONVERGENCE_CAPTION
+    )
+    beyond = [
+        p for p in preset_order({r.preset for r in sweep.runs}) if p not in {q for row in paper_rows for q in row}
+    ]
     if beyond:
         scales = list(dict.fromkeys(p.partition("-")[0] for p in beyond))
         rows = [[f"{s}-{c}" for s in scales] for c in CONDITIONS]
         written["convergence_beyond"] = figures.plot_convergence(
-            convergence_panels(sweep, rows), out / "convergence_beyond", CONVERGENCE_CAPTION)
+            convergence_panels(sweep, rows), out / "convergence_beyond", CONVERGENCE_CAPTION
+        )
 
     # (b) tracking accuracy as a circular bar chart; (c) communication
     def by_scenario(metric: str) -> dict[str, dict[str, Bar]]:
@@ -505,15 +539,21 @@ def write_report(root: str | os.PathLike, out: str | os.PathLike | None = None) 
             values.setdefault(preset, {})[name] = cell.bar
         return values
 
-    interval_note = ("Whiskers: 95 % t-interval over seeds (algorithms; each seed's value is the mean over its "
-                     "final-evaluation episodes) or over episodes (hatched references).")
+    interval_note = (
+        "Whiskers: 95 % t-interval over seeds (algorithms; each seed's value is the mean over its "
+        "final-evaluation episodes) or over episodes (hatched references)."
+    )
     accuracy = by_scenario("accuracy")
     if accuracy:
         written["accuracy_polar"] = figures.plot_polar_bars(
-            accuracy, out / "accuracy_polar", "Tracking accuracy (SPEC §10)", interval_note)
+            accuracy, out / "accuracy_polar", "Tracking accuracy (SPEC §10)", interval_note
+        )
     else:
         notes.append("No run has eval_final.json yet: the accuracy and communication figures are not drawn.")
-    comm = [("beacon delivery ratio", by_scenario("delivery_ratio")), ("bits per AUV per second", by_scenario("bits_per_auv_s"))]
+    comm = [
+        ("beacon delivery ratio", by_scenario("delivery_ratio")),
+        ("bits per AUV per second", by_scenario("bits_per_auv_s")),
+    ]
     comm = [(name, v) for name, v in comm if v]
     if comm:
         written["communication"] = figures.plot_grouped_bars(comm, out / "communication", interval_note)
@@ -533,8 +573,10 @@ def write_report(root: str | os.PathLike, out: str | os.PathLike | None = None) 
             continue
         written[f"snapshot_{scale}"] = paths
         rel = run.path.relative_to(root).as_posix()
-        snapshot_lines.append(f"- {scale}: [{paths[0].name}]({paths[0].name}) ([PDF]({paths[1].name})), "
-                              f"from `{rel}/trajectories.npz`: initial, middle and final phase of evaluation episode 0.")
+        snapshot_lines.append(
+            f"- {scale}: [{paths[0].name}]({paths[0].name}) ([PDF]({paths[1].name})), "
+            f"from `{rel}/trajectories.npz`: initial, middle and final phase of evaluation episode 0."
+        )
 
     # (e) results.md and results.json
     from samarl.experiments.runs import write_text_atomic
@@ -551,8 +593,12 @@ def _results_json(sweep: Sweep) -> dict[str, Any]:
         for preset, name, cell in table_rows(sweep, metric):
             s = cell.summary
             out.setdefault(preset, {}).setdefault(name, {})[metric] = {
-                "mean": _json_number(s.mean), "low": _json_number(s.low), "high": _json_number(s.high),
-                "n": s.n, "over": cell.over, "values": [_json_number(v) for v in cell.values],
+                "mean": _json_number(s.mean),
+                "low": _json_number(s.low),
+                "high": _json_number(s.high),
+                "n": s.n,
+                "over": cell.over,
+                "values": [_json_number(v) for v in cell.values],
             }
     return {"scenarios": out}
 
@@ -562,18 +608,34 @@ def _setup_table(sweep: Sweep) -> str:
     for preset, algo, runs in sweep.cells():
         complete = [r for r in runs if r.final is not None]
         walls = [r.wall_seconds for r in runs]
-        rows.append([
-            preset, figures.label(algo), f"{len(complete)} of {len(runs)}",
-            _span([r.meta.get("trainer", {}).get("total_env_steps") for r in runs]),
-            _span([r.final.get("checkpoint_env_steps") for r in complete]),
-            _span([len(r.returns) for r in runs]),
-            _span([r.meta.get("trainer", {}).get("num_envs") for r in runs]),
-            _span([r.scenario.get("episode", {}).get("max_steps") for r in runs]),
-            _span([len(r.final["metrics"]["accuracy"]) for r in complete]),
-            "not recorded" if all(w is None for w in walls) else _span([None if w is None else w / 60.0 for w in walls], 1) + " min",
-        ])
-    header = ["scenario", "algorithm", "complete seeds", "env-step budget", "env steps at final evaluation",
-              "training episodes", "parallel envs", "steps per episode", "final-evaluation episodes", "wall time per seed"]
+        rows.append(
+            [
+                preset,
+                figures.label(algo),
+                f"{len(complete)} of {len(runs)}",
+                _span([r.meta.get("trainer", {}).get("total_env_steps") for r in runs]),
+                _span([r.final.get("checkpoint_env_steps") for r in complete]),
+                _span([len(r.returns) for r in runs]),
+                _span([r.meta.get("trainer", {}).get("num_envs") for r in runs]),
+                _span([r.scenario.get("episode", {}).get("max_steps") for r in runs]),
+                _span([len(r.final["metrics"]["accuracy"]) for r in complete]),
+                "not recorded"
+                if all(w is None for w in walls)
+                else _span([None if w is None else w / 60.0 for w in walls], 1) + " min",
+            ]
+        )
+    header = [
+        "scenario",
+        "algorithm",
+        "complete seeds",
+        "env-step budget",
+        "env steps at final evaluation",
+        "training episodes",
+        "parallel envs",
+        "steps per episode",
+        "final-evaluation episodes",
+        "wall time per seed",
+    ]
     return _markdown_table(header, rows)
 
 
@@ -598,51 +660,86 @@ def _results_markdown(sweep: Sweep, written: dict[str, list[Path]], notes: list[
     ]
     incomplete = [r for r in sweep.runs if r.final is None]
     if incomplete:
-        lines += ["Runs without eval_final.json (in the convergence figure, not in the tables): "
-                  + ", ".join(f"`{r.path.relative_to(sweep.root).as_posix()}`" for r in incomplete) + ".", ""]
+        lines += [
+            "Runs without eval_final.json (in the convergence figure, not in the tables): "
+            + ", ".join(f"`{r.path.relative_to(sweep.root).as_posix()}`" for r in incomplete)
+            + ".",
+            "",
+        ]
     if sweep.references:
         presets, policies = sweep.presets(), reference_order(sweep)
         refs = sorted(sweep.references, key=lambda r: (presets.index(r.preset), policies.index(r.policy)))
-        lines += ["References: " + ", ".join(
-            f"{r.policy} on {r.preset} ({len(r.final['metrics']['accuracy'])} episodes)" for r in refs) + ".", ""]
+        lines += [
+            "References: "
+            + ", ".join(f"{r.policy} on {r.preset} ({len(r.final['metrics']['accuracy'])} episodes)" for r in refs)
+            + ".",
+            "",
+        ]
     for note in notes:
         lines += [note, ""]
 
     lines += ["## Figures", ""]
     captions = {
         "convergence": "Convergence: average training episode return against training episodes, one panel per "
-                       "scenario (calm row, interfered row). " + CONVERGENCE_CAPTION,
+        "scenario (calm row, interfered row). " + CONVERGENCE_CAPTION,
         "convergence_beyond": "Convergence on the scenarios beyond the paper's six, drawn the same way.",
         "accuracy_polar": "Tracking accuracy per algorithm and scenario as a circular bar chart (the table below "
-                          "has the numbers); radial whiskers: 95 % interval.",
+        "has the numbers); radial whiskers: 95 % interval.",
         "communication": "Beacon delivery ratio and bits per AUV per second per algorithm and scenario; error "
-                         "bars: 95 % interval.",
+        "bars: 95 % interval.",
     }
     for key, caption in captions.items():
         if key in written:
             png, pdf = written[key]
             lines.append(f"- [{png.name}]({png.name}) ([PDF]({pdf.name})): {caption}")
     lines += ["", "## Tracking accuracy", ""]
-    rows = [[preset, figures.label(name), _num(c.summary.mean, acc_decimals), _interval(c.summary, acc_decimals),
-             str(c.summary.n), c.over] for preset, name, c in table_rows(sweep, "accuracy")]
-    lines += [_markdown_table(["scenario", "policy", "tracking accuracy", "95 % interval", "n", "interval over"], rows)
-              if rows else "No final evaluation yet.", ""]
+    rows = [
+        [
+            preset,
+            figures.label(name),
+            _num(c.summary.mean, acc_decimals),
+            _interval(c.summary, acc_decimals),
+            str(c.summary.n),
+            c.over,
+        ]
+        for preset, name, c in table_rows(sweep, "accuracy")
+    ]
+    lines += [
+        _markdown_table(["scenario", "policy", "tracking accuracy", "95 % interval", "n", "interval over"], rows)
+        if rows
+        else "No final evaluation yet.",
+        "",
+    ]
 
-    lines += ["## Other metrics (SPEC §10)", "",
-              "Mean [95 % interval]; coverage, distance error and accuracy are over the second half of each episode.", ""]
+    lines += [
+        "## Other metrics (SPEC §10)",
+        "",
+        "Mean [95 % interval]; coverage, distance error and accuracy are over the second half of each episode.",
+        "",
+    ]
     others = [m for m in METRICS if m[0] != "accuracy"]
     keyed = {m: {(p, n): c for p, n, c in table_rows(sweep, m)} for m, _, _ in others}
     rows = []
     for preset, name, c in table_rows(sweep, "accuracy"):
-        rows.append([preset, figures.label(name), str(c.summary.n), c.over]
-                    + [_mean_interval(keyed[m].get((preset, name)), d) for m, _, d in others])
-    lines += [_markdown_table(["scenario", "policy", "n", "over"] + [t for _, t, _ in others], rows)
-              if rows else "No final evaluation yet.", ""]
+        rows.append(
+            [preset, figures.label(name), str(c.summary.n), c.over]
+            + [_mean_interval(keyed[m].get((preset, name)), d) for m, _, d in others]
+        )
+    lines += [
+        _markdown_table(["scenario", "policy", "n", "over"] + [t for _, t, _ in others], rows)
+        if rows
+        else "No final evaluation yet.",
+        "",
+    ]
 
-    lines += ["## Final return", "",
-              "Evaluation return: the deterministic policy in the final evaluation (eval_final.json `return`). "
-              f"Training return: the mean over each seed's last {LAST_SHARE:.0%} of training episodes "
-              "(stochastic policy), then over seeds.", ""]
+    lines += [
+        "## Final return",
+        "",
+        "Evaluation return: the deterministic policy in the final evaluation (eval_final.json `return`). "
+        f"Training return: the mean over each seed's last {LAST_SHARE:.0%} of training episodes "
+        "(stochastic policy), then over seeds.",
+        "",
+    ]
     eval_ret = {(p, n): c for p, n, c in table_rows(sweep, "return")}
     rows = []
     for preset in sweep.presets():
@@ -650,16 +747,42 @@ def _results_markdown(sweep: Sweep, written: dict[str, list[Path]], notes: list[
             runs = sweep.cell(algo, preset)
             if not runs:
                 continue
-            tails = [float(r.returns[-max(1, int(round(LAST_SHARE * len(r.returns)))):].mean()) for r in runs if len(r.returns)]
+            tails = [
+                float(r.returns[-max(1, int(round(LAST_SHARE * len(r.returns)))) :].mean())
+                for r in runs
+                if len(r.returns)
+            ]
             train_cell = Cell(mean_ci(tails), "seeds", tails) if tails else None
             ec = eval_ret.get((preset, algo))
-            rows.append([preset, figures.label(algo), _mean_interval(ec, DECIMALS["return"]), "—" if ec is None else str(ec.summary.n),
-                         _mean_interval(train_cell, DECIMALS["return"]), str(len(tails))])
+            rows.append(
+                [
+                    preset,
+                    figures.label(algo),
+                    _mean_interval(ec, DECIMALS["return"]),
+                    "—" if ec is None else str(ec.summary.n),
+                    _mean_interval(train_cell, DECIMALS["return"]),
+                    str(len(tails)),
+                ]
+            )
         for policy in reference_order(sweep):
             ec = reference_cell(sweep, policy, preset, "return")
             if ec is not None:
-                rows.append([preset, figures.label(policy), _mean_interval(ec, DECIMALS["return"]), f"{ec.summary.n} episodes", "—", "—"])
-    lines += [_markdown_table(["scenario", "policy", "evaluation return", "n (evaluation)", "training return", "n (training)"], rows), ""]
+                rows.append(
+                    [
+                        preset,
+                        figures.label(policy),
+                        _mean_interval(ec, DECIMALS["return"]),
+                        f"{ec.summary.n} episodes",
+                        "—",
+                        "—",
+                    ]
+                )
+    lines += [
+        _markdown_table(
+            ["scenario", "policy", "evaluation return", "n (evaluation)", "training return", "n (training)"], rows
+        ),
+        "",
+    ]
 
     lines += ["## 3-D snapshots", ""] + snapshot_lines + [""]
     return "\n".join(lines)

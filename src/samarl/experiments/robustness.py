@@ -66,8 +66,10 @@ class Condition:
 def _scale_and_condition(cfg: ScenarioConfig) -> tuple[str, str]:
     scale, _, condition = cfg.name.partition("-")
     if not condition:
-        raise ConfigError(f"scenario {cfg.name!r} is not a preset name SCALE-CONDITION (e.g. 4v2-calm): "
-                          "the currents rows need the calm and interfered presets of its scale")
+        raise ConfigError(
+            f"scenario {cfg.name!r} is not a preset name SCALE-CONDITION (e.g. 4v2-calm): "
+            "the currents rows need the calm and interfered presets of its scale"
+        )
     return scale, condition
 
 
@@ -104,28 +106,49 @@ def conditions(cfg: ScenarioConfig) -> list[Condition]:
     return [
         Condition("nominal", NOMINAL, {}),
         *(Condition("packet loss, uniform", f"{p:.0%}", {"network.loss.uniform": p}) for p in (0.1, 0.3, 0.5)),
-        *(Condition("packet loss in bursts (mean 3 cycles)", f"{p:.0%}",
-                    {"network.loss.burst": p, "network.loss.burst_mean_cycles": 3.0}) for p in (0.1, 0.3)),
+        *(
+            Condition(
+                "packet loss in bursts (mean 3 cycles)",
+                f"{p:.0%}",
+                {"network.loss.burst": p, "network.loss.burst_mean_cycles": 3.0},
+            )
+            for p in (0.1, 0.3)
+        ),
         Condition("a follower dies", f"{followers} of {ep.n_auvs}", {"episode.failed_followers": followers, **fail}),
         Condition("the LC-AUV dies", f"1 of {ep.n_auvs}", {"episode.failed_heads": 1, **fail}),
         Condition("ocean currents", "calm", currents(calm)),
         Condition("ocean currents", "interfered", currents(interfered)),
         Condition("ocean currents", "twice interfered", currents(doubled)),
-        Condition("sonar", "noise x2", {"perception.active.noise_scale": 2.0 * active.noise_scale,
-                                        "perception.passive.sigma_bearing_deg": 2.0 * passive.sigma_bearing_deg}),
-        Condition("sonar", "detection range halved", {
-            "perception.active.extra_noise_db": active.extra_noise_db + _halved_detection_shift_db(cfg),
-            "perception.passive.max_range_m": 0.5 * passive.max_range_m}),
-        Condition("network", "ideal (upper bound)", {"network.kind": "ideal", "network.loss.uniform": 0.0,
-                                                     "network.loss.burst": 0.0}),
+        Condition(
+            "sonar",
+            "noise x2",
+            {
+                "perception.active.noise_scale": 2.0 * active.noise_scale,
+                "perception.passive.sigma_bearing_deg": 2.0 * passive.sigma_bearing_deg,
+            },
+        ),
+        Condition(
+            "sonar",
+            "detection range halved",
+            {
+                "perception.active.extra_noise_db": active.extra_noise_db + _halved_detection_shift_db(cfg),
+                "perception.passive.max_range_m": 0.5 * passive.max_range_m,
+            },
+        ),
+        Condition(
+            "network",
+            "ideal (upper bound)",
+            {"network.kind": "ideal", "network.loss.uniform": 0.0, "network.loss.burst": 0.0},
+        ),
     ]
 
 
 # ---------------------------------------------------------------------------- one evaluation
 
 
-def head_recovery_cycles(roles: np.ndarray, alive: np.ndarray, cluster: np.ndarray, fault_frame: int,
-                         dt_s: float, cycle_s: float) -> np.ndarray:
+def head_recovery_cycles(
+    roles: np.ndarray, alive: np.ndarray, cluster: np.ndarray, fault_frame: int, dt_s: float, cycle_s: float
+) -> np.ndarray:
     """Per world, the beacon cycles from the fault until every cluster with a live member has a live
     LC-AUV again (nan where that never happens in the episode). roles, alive: [T + 1, B, N]
     (frame 0 the reset, frame t after step t); cluster: [N]; fault_frame: the first frame after it."""
@@ -153,10 +176,16 @@ def evaluate_condition(job: dict[str, Any]) -> dict[str, Any]:
         make_policy = baseline_policy("scripted", job["seed"])
     else:
         algo, _ = load_policy(job["run"])
-        make_policy = lambda env: (lambda obs: algo.act(obs, None, deterministic=True))  # noqa: E731
+        make_policy = lambda env: lambda obs: algo.act(obs, None, deterministic=True)  # noqa: E731
     fault = cfg.episode.failed_heads > 0
-    metrics, traj = run_final_episodes(cfg, make_policy, episodes=job["episodes"], seed=job["eval_seed"],
-                                       record=fault or cfg.episode.failed_followers > 0, progress=False)
+    metrics, traj = run_final_episodes(
+        cfg,
+        make_policy,
+        episodes=job["episodes"],
+        seed=job["eval_seed"],
+        record=fault or cfg.episode.failed_followers > 0,
+        progress=False,
+    )
     n = cfg.episode.n_auvs
     live = np.full(job["episodes"], float(n)) if traj is None else traj["alive"][-1].sum(-1).astype(float)
     out = {name: metrics[name].tolist() for name in ("accuracy", "distance_error_m", "collisions", "delivery_ratio")}
@@ -164,15 +193,26 @@ def evaluate_condition(job: dict[str, Any]) -> dict[str, Any]:
     if fault:
         cluster = cluster_of_agents(n, cfg.network).cpu().numpy()
         out["head_recovery_cycles"] = head_recovery_cycles(
-            traj["roles"], traj["alive"], cluster, cfg.episode.fail_at_step + 1, cfg.episode.dt_s,
-            cfg.network.schedule.cycle_s).tolist()
+            traj["roles"],
+            traj["alive"],
+            cluster,
+            cfg.episode.fail_at_step + 1,
+            cfg.episode.dt_s,
+            cfg.network.schedule.cycle_s,
+        ).tolist()
     return out
 
 
 # ---------------------------------------------------------------------------- the table
 
-BOUNDS = {"accuracy": (0.0, 1.0), "live_accuracy": (0.0, 1.0), "delivery_ratio": (0.0, 1.0),
-          "distance_error_m": (0.0, math.inf), "collisions": (0.0, math.inf), "head_recovery_cycles": (0.0, math.inf)}
+BOUNDS = {
+    "accuracy": (0.0, 1.0),
+    "live_accuracy": (0.0, 1.0),
+    "delivery_ratio": (0.0, 1.0),
+    "distance_error_m": (0.0, math.inf),
+    "collisions": (0.0, math.inf),
+    "head_recovery_cycles": (0.0, math.inf),
+}
 
 
 def _summary(values: Sequence[float], low: float, high: float) -> dict[str, Any]:
@@ -186,8 +226,10 @@ def _summary(values: Sequence[float], low: float, high: float) -> dict[str, Any]
 def summarise(per_seed: dict[int, dict[str, dict[str, list[float]]]], conds: Sequence[Condition]) -> dict[str, Any]:
     """per_seed[seed][condition key][metric] = per-episode values -> per condition: each metric's
     mean over seeds (of per-seed means) with its interval, and the accuracy drops from nominal."""
-    seed_mean = {s: {c: {m: float(np.nanmean(v)) for m, v in metrics.items()} for c, metrics in by_c.items()}
-                 for s, by_c in per_seed.items()}
+    seed_mean = {
+        s: {c: {m: float(np.nanmean(v)) for m, v in metrics.items()} for c, metrics in by_c.items()}
+        for s, by_c in per_seed.items()
+    }
     out: dict[str, Any] = {}
     for cond in conds:
         row: dict[str, Any] = {}
@@ -221,37 +263,56 @@ def goal_verdicts(rows: dict[str, Any], conds: Sequence[Condition]) -> list[str]
     p, limit = UNIFORM_LOSS_GOAL
     uniform = next(c for c in conds if c.overrides.get("network.loss.uniform") == p)
     drop = rows[uniform.key]["accuracy_drop"]["mean"]
-    out = [f"at {p:.0%} uniform loss the accuracy drops by {drop:.3f} (goal: at most {limit:.2f}): "
-           f"{'met' if drop <= limit else 'missed'}"]
+    out = [
+        f"at {p:.0%} uniform loss the accuracy drops by {drop:.3f} (goal: at most {limit:.2f}): "
+        f"{'met' if drop <= limit else 'missed'}"
+    ]
     head = next(c for c in conds if c.overrides.get("episode.failed_heads"))
-    rec, worst = rows[head.key].get("head_recovery_cycles", {}).get("mean"), rows[head.key].get("head_recovery_worst_cycles")
+    rec, worst = (
+        rows[head.key].get("head_recovery_cycles", {}).get("mean"),
+        rows[head.key].get("head_recovery_worst_cycles"),
+    )
     live_drop = rows[head.key]["live_accuracy_drop"]["mean"]
     ok = worst is not None and worst <= HEAD_GOAL_CYCLES and live_drop <= HEAD_GOAL_DROP
     rec_text = "no new head in some episode" if worst is None else f"{rec:.2f} cycles on average, {worst:.2f} at worst"
-    out.append(f"after the LC-AUV dies a new one is in place after {rec_text} (goal: within {HEAD_GOAL_CYCLES:.0f}); "
-               f"the live AUVs' accuracy drops by {live_drop:.3f} (goal: at most {HEAD_GOAL_DROP:.2f}): "
-               f"{'met' if ok else 'missed'}")
+    out.append(
+        f"after the LC-AUV dies a new one is in place after {rec_text} (goal: within {HEAD_GOAL_CYCLES:.0f}); "
+        f"the live AUVs' accuracy drops by {live_drop:.3f} (goal: at most {HEAD_GOAL_DROP:.2f}): "
+        f"{'met' if ok else 'missed'}"
+    )
     return out
 
 
 def markdown(result: dict[str, Any]) -> str:
-    lines = ["# Robustness under faults and interference", "",
-             "Generated by `samarl robustness` (samarl.experiments.robustness); do not edit by hand. "
-             "Each cell: the mean over seeds of the per-seed means over "
-             f"{result['episodes']} unseen worlds, with a 95 % percentile-bootstrap interval over seeds "
-             "(inside the quantity's range); the drop is nominal minus the condition, per seed. "
-             "Live accuracy leaves the dead AUVs out of the count.", ""]
+    lines = [
+        "# Robustness under faults and interference",
+        "",
+        "Generated by `samarl robustness` (samarl.experiments.robustness); do not edit by hand. "
+        "Each cell: the mean over seeds of the per-seed means over "
+        f"{result['episodes']} unseen worlds, with a 95 % percentile-bootstrap interval over seeds "
+        "(inside the quantity's range); the drop is nominal minus the condition, per seed. "
+        "Live accuracy leaves the dead AUVs out of the count.",
+        "",
+    ]
     for block in result["policies"]:
-        lines += [f"## {block['label']} on {block['scenario']} ({len(block['seeds'])} seeds: "
-                  f"{', '.join(map(str, block['seeds']))})", ""]
-        lines += ["| condition | level | accuracy | drop | live accuracy | drop | distance error [m] | "
-                  "collision-steps | delivery ratio |", "|---|---|---|---|---|---|---|---|---|"]
+        lines += [
+            f"## {block['label']} on {block['scenario']} ({len(block['seeds'])} seeds: "
+            f"{', '.join(map(str, block['seeds']))})",
+            "",
+        ]
+        lines += [
+            "| condition | level | accuracy | drop | live accuracy | drop | distance error [m] | "
+            "collision-steps | delivery ratio |",
+            "|---|---|---|---|---|---|---|---|---|",
+        ]
         for cond in block["conditions"]:
             row = block["rows"][cond["key"]]
-            lines.append(f"| {cond['group']} | {cond['level']} | {_cell(row['accuracy'])} | "
-                         f"{_cell(row['accuracy_drop'])} | {_cell(row['live_accuracy'])} | "
-                         f"{_cell(row['live_accuracy_drop'])} | {_cell(row['distance_error_m'], 1)} | "
-                         f"{_cell(row['collisions'], 1)} | {_cell(row['delivery_ratio'])} |")
+            lines.append(
+                f"| {cond['group']} | {cond['level']} | {_cell(row['accuracy'])} | "
+                f"{_cell(row['accuracy_drop'])} | {_cell(row['live_accuracy'])} | "
+                f"{_cell(row['live_accuracy_drop'])} | {_cell(row['distance_error_m'], 1)} | "
+                f"{_cell(row['collisions'], 1)} | {_cell(row['delivery_ratio'])} |"
+            )
         lines += ["", *(f"- {v}" for v in block["goals"]), ""]
     lines += [f"Command: `{result['command']}`", ""]
     return "\n".join(lines)
@@ -269,19 +330,23 @@ def _policy_groups(runs: Sequence[str]) -> list[dict[str, Any]]:
         group = groups.setdefault(key, {"label": meta["algorithm"], "scenario": cfg, "runs": {}})
         seed = meta["trainer"]["seed"]
         if seed in group["runs"]:
-            raise ConfigError(f"{run} and {group['runs'][seed]} are both {meta['algorithm']} seed {seed} on "
-                              f"{cfg.name}: give one run per seed")
+            raise ConfigError(
+                f"{run} and {group['runs'][seed]} are both {meta['algorithm']} seed {seed} on "
+                f"{cfg.name}: give one run per seed"
+            )
         group["runs"][seed] = str(run)
     scripted: dict[str, dict[str, Any]] = {}
     for group in groups.values():
-        entry = scripted.setdefault(group["scenario"].model_dump_json(),
-                                    {"label": "scripted", "scenario": group["scenario"], "runs": {}})
+        entry = scripted.setdefault(
+            group["scenario"].model_dump_json(), {"label": "scripted", "scenario": group["scenario"], "runs": {}}
+        )
         entry["runs"].update({s: None for s in group["runs"]})
     return [*groups.values(), *scripted.values()]
 
 
-def robustness(runs: Sequence[str], out: str | os.PathLike, *, episodes: int = 20, workers: int = 1,
-               command: str = "") -> dict[str, Any]:
+def robustness(
+    runs: Sequence[str], out: str | os.PathLike, *, episodes: int = 20, workers: int = 1, command: str = ""
+) -> dict[str, Any]:
     from samarl.experiments.final_eval import final_eval_seed
     from samarl.experiments.runs import read_json, write_json_atomic, write_text_atomic
 
@@ -296,9 +361,19 @@ def robustness(runs: Sequence[str], out: str | os.PathLike, *, episodes: int = 2
         for seed, run in sorted(group["runs"].items()):
             for cond in group["conditions"]:
                 name = re.sub(r"[^a-z0-9]+", "-", f"{group['label']} {cfg.name} s{seed} {cond.key}".lower()) + ".json"
-                jobs.append({"run": run, "seed": seed, "eval_seed": final_eval_seed(seed), "episodes": episodes,
-                             "scenario": cfg.model_dump(mode="json"), "overrides": cond.overrides,
-                             "path": str(out / "robustness" / name), "group": id(group), "key": cond.key})
+                jobs.append(
+                    {
+                        "run": run,
+                        "seed": seed,
+                        "eval_seed": final_eval_seed(seed),
+                        "episodes": episodes,
+                        "scenario": cfg.model_dump(mode="json"),
+                        "overrides": cond.overrides,
+                        "path": str(out / "robustness" / name),
+                        "group": id(group),
+                        "key": cond.key,
+                    }
+                )
     todo = [j for j in jobs if not _done(j)]
     (out / "robustness").mkdir(parents=True, exist_ok=True)
     print(f"robustness: {len(jobs)} evaluations ({len(jobs) - len(todo)} already done), {workers} worker(s)")
@@ -307,19 +382,31 @@ def robustness(runs: Sequence[str], out: str | os.PathLike, *, episodes: int = 2
         with ctx.Pool(workers) if workers > 1 else _Serial() as pool:
             for k, (job, result) in enumerate(zip(todo, pool.imap(evaluate_condition, todo, chunksize=1))):
                 write_json_atomic(job["path"], {"job": _record(job), "metrics": result})
-                print(f"  [{k + 1}/{len(todo)}] {Path(job['path']).name}: {job['key']}: accuracy "
-                      f"{np.nanmean(result['accuracy']):.3f}", flush=True)
+                print(
+                    f"  [{k + 1}/{len(todo)}] {Path(job['path']).name}: {job['key']}: accuracy "
+                    f"{np.nanmean(result['accuracy']):.3f}",
+                    flush=True,
+                )
     blocks = []
     for group in groups:
         per_seed: dict[int, dict[str, dict[str, list[float]]]] = {}
         for job in (j for j in jobs if j["group"] == id(group)):
             per_seed.setdefault(job["seed"], {})[job["key"]] = read_json(job["path"])["metrics"]
         rows = summarise(per_seed, group["conditions"])
-        blocks.append({"label": group["label"], "scenario": group["scenario"].name, "seeds": sorted(per_seed),
-                       "runs": {str(s): r for s, r in group["runs"].items()},
-                       "conditions": [{"key": c.key, "group": c.group, "level": c.level, "overrides": c.overrides}
-                                      for c in group["conditions"]],
-                       "rows": rows, "goals": goal_verdicts(rows, group["conditions"])})
+        blocks.append(
+            {
+                "label": group["label"],
+                "scenario": group["scenario"].name,
+                "seeds": sorted(per_seed),
+                "runs": {str(s): r for s, r in group["runs"].items()},
+                "conditions": [
+                    {"key": c.key, "group": c.group, "level": c.level, "overrides": c.overrides}
+                    for c in group["conditions"]
+                ],
+                "rows": rows,
+                "goals": goal_verdicts(rows, group["conditions"]),
+            }
+        )
     result = {"episodes": episodes, "command": command, "policies": blocks}
     write_json_atomic(out / "robustness.json", result)
     write_text_atomic(out / "robustness.md", markdown(result))
@@ -328,8 +415,14 @@ def robustness(runs: Sequence[str], out: str | os.PathLike, *, episodes: int = 2
 
 def _record(job: dict[str, Any]) -> dict[str, Any]:
     """What identifies an evaluation in its file: the policy, the seed, the condition and its overrides."""
-    return {"run": job["run"], "seed": job["seed"], "key": job["key"], "overrides": job["overrides"],
-            "episodes": job["episodes"], "eval_seed": job["eval_seed"]}
+    return {
+        "run": job["run"],
+        "seed": job["seed"],
+        "key": job["key"],
+        "overrides": job["overrides"],
+        "episodes": job["episodes"],
+        "eval_seed": job["eval_seed"],
+    }
 
 
 def _done(job: dict[str, Any]) -> bool:

@@ -31,8 +31,21 @@ from samarl.env.spec import EnvSpec
 
 # The files' names and the readers and writers, re-exported: every command reaches them here.
 from samarl.experiments.files import (
-    CHECKPOINT, EVAL_FINAL, RUN_JSON, SCENARIO_JSON, TRAJECTORIES, RunError, damaged, finite_or_none, read_json, read_jsonl,
-    read_npz, read_run_json, write_json_atomic, write_npz_atomic, write_text_atomic,
+    CHECKPOINT,
+    EVAL_FINAL,
+    RUN_JSON,
+    SCENARIO_JSON,
+    TRAJECTORIES,
+    RunError,
+    damaged,
+    finite_or_none,
+    read_json,
+    read_jsonl,
+    read_npz,
+    read_run_json,
+    write_json_atomic,
+    write_npz_atomic,
+    write_text_atomic,
 )
 
 
@@ -64,8 +77,11 @@ def export_policy(run_dir: str | os.PathLike, out_dir: str | os.PathLike) -> Pat
     code. It cannot resume training; the run directory it came from can."""
     run_dir, out_dir = Path(run_dir), Path(out_dir)
     algo, env_steps = load_policy(run_dir)
-    modules = {attr: {k: v.detach().cpu().clone() for k, v in getattr(algo, attr).state_dict().items()}
-               for attr in algo.checkpointed if isinstance(getattr(algo, attr), nn.Module)}
+    modules = {
+        attr: {k: v.detach().cpu().clone() for k, v in getattr(algo, attr).state_dict().items()}
+        for attr in algo.checkpointed
+        if isinstance(getattr(algo, attr), nn.Module)
+    }
     out_dir.mkdir(parents=True, exist_ok=True)
     meta = read_run_json(run_dir)
     meta["policy_only"] = True
@@ -73,8 +89,11 @@ def export_policy(run_dir: str | os.PathLike, out_dir: str | os.PathLike) -> Pat
     meta["exported_from"] = {"env_steps": env_steps, "eval": _last_eval(run_dir)}
     write_json_atomic(out_dir / RUN_JSON, meta)
     write_json_atomic(out_dir / SCENARIO_JSON, read_json(run_dir / SCENARIO_JSON))
-    payload = {"format": POLICY_FORMAT, "counters": {"env_steps": env_steps},
-               "algo": {"name": algo.name, "modules": modules}}
+    payload = {
+        "format": POLICY_FORMAT,
+        "counters": {"env_steps": env_steps},
+        "algo": {"name": algo.name, "modules": modules},
+    }
     checkpoint.save(payload, out_dir / CHECKPOINT)
     return out_dir
 
@@ -101,11 +120,18 @@ def load_policy(run_dir: str | os.PathLike, device: torch.device | str = "cpu") 
     payload = checkpoint.load(path, mmap=not meta.get("policy_only"))
     expected = POLICY_FORMAT if meta.get("policy_only") else CHECKPOINT_FORMAT
     if payload.get("format") != expected:
-        raise RunError(f"{path} has checkpoint format {payload.get('format')!r} where run.json says {expected!r}: "
-                       + ("export the policy again with `samarl export`" if meta.get("policy_only")
-                          else "train the run again with this version"))
+        raise RunError(
+            f"{path} has checkpoint format {payload.get('format')!r} where run.json says {expected!r}: "
+            + (
+                "export the policy again with `samarl export`"
+                if meta.get("policy_only")
+                else "train the run again with this version"
+            )
+        )
     spec = EnvSpec(**meta["env_spec"])
-    algo = make_algorithm(meta["algorithm"], spec, meta["algorithm_config"], device=device, seed=int(meta["trainer"]["seed"]))
+    algo = make_algorithm(
+        meta["algorithm"], spec, meta["algorithm_config"], device=device, seed=int(meta["trainer"]["seed"])
+    )
     state = payload["algo"]
     if state["name"] != algo.name:
         raise RunError(f"{path} holds a {state['name']!r} checkpoint but run.json names {algo.name!r}")
@@ -117,8 +143,23 @@ def load_policy(run_dir: str | os.PathLike, device: torch.device | str = "cpu") 
 
 
 __all__ = [
-    "RUN_JSON", "SCENARIO_JSON", "CHECKPOINT", "EVAL_FINAL", "TRAJECTORIES", "RunError",
-    "finite_or_none", "write_json_atomic", "write_npz_atomic", "write_text_atomic", "read_json", "read_jsonl",
-    "read_npz", "read_run_json", "read_scenario",
-    "training_seed", "load_policy", "export_policy", "POLICY_FORMAT",
+    "RUN_JSON",
+    "SCENARIO_JSON",
+    "CHECKPOINT",
+    "EVAL_FINAL",
+    "TRAJECTORIES",
+    "RunError",
+    "finite_or_none",
+    "write_json_atomic",
+    "write_npz_atomic",
+    "write_text_atomic",
+    "read_json",
+    "read_jsonl",
+    "read_npz",
+    "read_run_json",
+    "read_scenario",
+    "training_seed",
+    "load_policy",
+    "export_policy",
+    "POLICY_FORMAT",
 ]

@@ -39,8 +39,14 @@ def mean_ci(values, confidence: float = 0.95) -> Summary:
     return Summary(mean, mean - h, mean + h, n)
 
 
-def bootstrap_ci(values, low: float = -math.inf, high: float = math.inf, confidence: float = 0.95,
-                 resamples: int = 10_000, seed: int = 0) -> Summary:
+def bootstrap_ci(
+    values,
+    low: float = -math.inf,
+    high: float = math.inf,
+    confidence: float = 0.95,
+    resamples: int = 10_000,
+    seed: int = 0,
+) -> Summary:
     """Mean and the percentile-bootstrap interval of the mean (Efron & Tibshirani 1993, §13.3).
 
     Every resampled mean is a mean of observed values, so the interval never leaves the range the

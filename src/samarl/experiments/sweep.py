@@ -74,8 +74,9 @@ class Grid(StrictModel):
     presets: list[str] = Field(default_factory=list)
     seeds: list[int] = Field(default_factory=list)
     steps: int = Field(100_000, ge=1, description="environment steps of each run")
-    num_envs: int | None = Field(None, ge=1, description="training environments stepped together; "
-                                 "None: each algorithm's default_num_envs")
+    num_envs: int | None = Field(
+        None, ge=1, description="training environments stepped together; None: each algorithm's default_num_envs"
+    )
     eval_episodes: int = Field(20, ge=1, description="episodes of the in-training and the final evaluation")
     scenario_set: dict[str, Any] = Field(default_factory=dict, alias="set", description="scenario overrides")
     algo_set: dict[str, Any] = Field(default_factory=dict, description="hyperparameters of every algorithm")
@@ -109,8 +110,14 @@ def load_grid(
             raise ConfigError(f"cannot read grid file {path}: {exc.strerror}") from None
         except tomllib.TOMLDecodeError as exc:
             raise ConfigError(f"grid file {path} is not valid TOML: {exc}") from None
-    for key, value in (("algos", algos), ("presets", presets), ("seeds", seeds), ("steps", steps),
-                       ("num_envs", num_envs), ("eval_episodes", eval_episodes)):
+    for key, value in (
+        ("algos", algos),
+        ("presets", presets),
+        ("seeds", seeds),
+        ("steps", steps),
+        ("num_envs", num_envs),
+        ("eval_episodes", eval_episodes),
+    ):
         if value is not None:
             data[key] = value
     for key, value in (("set", scenario_set), ("algo_set", algo_set), ("trainer_set", trainer_set)):
@@ -176,9 +183,13 @@ def plan_runs(grid: Grid, sweep_dir: str | os.PathLike, *, device: str = "cpu") 
     """The runs of `grid`, every name, seed and setting validated; one ConfigError lists every problem."""
     problems: list[str] = []
     if not grid.algos:
-        problems.append(f"the grid has no algorithms; give some, e.g. --algos maddpg,samarl (allowed: {', '.join(sorted(ALGORITHMS))})")
+        problems.append(
+            f"the grid has no algorithms; give some, e.g. --algos maddpg,samarl (allowed: {', '.join(sorted(ALGORITHMS))})"
+        )
     if not grid.presets:
-        problems.append("the grid has no presets; give some, e.g. --presets 4v2-calm,12v4-calm (see `samarl scenarios`)")
+        problems.append(
+            "the grid has no presets; give some, e.g. --presets 4v2-calm,12v4-calm (see `samarl scenarios`)"
+        )
     if not grid.seeds:
         problems.append("the grid has no seeds; give at least one, e.g. --seeds 0,1,2")
     for axis in ("algos", "presets", "seeds"):
@@ -188,15 +199,21 @@ def plan_runs(grid: Grid, sweep_dir: str | os.PathLike, *, device: str = "cpu") 
             problems.append(f"{axis} lists {', '.join(repeated)} more than once")
     for seed in grid.seeds:
         if not 0 <= seed < EVAL_SEED_OFFSET:
-            problems.append(f"seed {seed} is outside 0 to {EVAL_SEED_OFFSET - 1} (larger seeds would share "
-                            f"worlds with the evaluation seeds)")
+            problems.append(
+                f"seed {seed} is outside 0 to {EVAL_SEED_OFFSET - 1} (larger seeds would share "
+                f"worlds with the evaluation seeds)"
+            )
     for name in grid.per_algo:
         if name not in ALGORITHMS:
             problems.append(f"per_algo names unknown algorithm {name!r}; allowed: {', '.join(sorted(ALGORITHMS))}")
-    owned = sorted(set(grid.trainer_set).union(*(o.trainer_set for o in grid.per_algo.values())) & set(GRID_OWNED_TRAINER_KEYS))
+    owned = sorted(
+        set(grid.trainer_set).union(*(o.trainer_set for o in grid.per_algo.values())) & set(GRID_OWNED_TRAINER_KEYS)
+    )
     if owned:
-        problems.append(f"trainer_set may not set {', '.join(owned)}: the grid sets them (steps, num_envs, "
-                        f"eval_episodes, seeds, the directory layout)")
+        problems.append(
+            f"trainer_set may not set {', '.join(owned)}: the grid sets them (steps, num_envs, "
+            f"eval_episodes, seeds, the directory layout)"
+        )
 
     presets: dict[str, str] = {}  # canonical name -> as given
     for preset in grid.presets:
@@ -229,9 +246,11 @@ def plan_runs(grid: Grid, sweep_dir: str | os.PathLike, *, device: str = "cpu") 
         # warm-up given for it would fail at its first step.
         on_policy = not issubclass(cls, OffPolicyAlgorithm) and not issubclass(cls, SelfCollecting)
         if on_policy and trainer_set.get("warmup_steps", 0) > 0:
-            problems.append(f"{algo} learns on-policy and cannot start with random warm-up actions: warmup_steps="
-                            f"{trainer_set['warmup_steps']} must be 0 for it (give warm-up to the off-policy "
-                            f"algorithms only, in [per_algo.NAME.trainer_set])")
+            problems.append(
+                f"{algo} learns on-policy and cannot start with random warm-up actions: warmup_steps="
+                f"{trainer_set['warmup_steps']} must be 0 for it (give warm-up to the off-policy "
+                f"algorithms only, in [per_algo.NAME.trainer_set])"
+            )
         workers = getattr(config, "num_workers", None)
         cpus = 1 if workers is None else (workers or default_worker_count())
         per_algo[algo] = (algo_set, trainer_set, cpus)
@@ -240,12 +259,23 @@ def plan_runs(grid: Grid, sweep_dir: str | os.PathLike, *, device: str = "cpu") 
 
     root = Path(sweep_dir).resolve()
     return [
-        RunSpec(algo=algo, preset=preset, seed=seed, run_dir=str(root / algo / preset / f"seed{seed}"),
-                steps=grid.steps, num_envs=grid.num_envs or algorithm_class(algo).default_num_envs,
-                eval_episodes=grid.eval_episodes,
-                scenario_set=dict(grid.scenario_set), algo_set=per_algo[algo][0], trainer_set=per_algo[algo][1],
-                device=device, cpus=per_algo[algo][2])
-        for algo in grid.algos for preset in presets for seed in grid.seeds
+        RunSpec(
+            algo=algo,
+            preset=preset,
+            seed=seed,
+            run_dir=str(root / algo / preset / f"seed{seed}"),
+            steps=grid.steps,
+            num_envs=grid.num_envs or algorithm_class(algo).default_num_envs,
+            eval_episodes=grid.eval_episodes,
+            scenario_set=dict(grid.scenario_set),
+            algo_set=per_algo[algo][0],
+            trainer_set=per_algo[algo][1],
+            device=device,
+            cpus=per_algo[algo][2],
+        )
+        for algo in grid.algos
+        for preset in presets
+        for seed in grid.seeds
     ]
 
 
@@ -276,15 +306,27 @@ def execute_run(spec: RunSpec) -> RunOutcome:
             shutil.rmtree(run_dir)  # logs of a run killed before its first checkpoint
         for name in (EVAL_FINAL, TRAJECTORIES):  # an evaluation of an earlier checkpoint
             (run_dir / name).unlink(missing_ok=True)
-        train(spec.algo, spec.preset, seed=spec.seed, run_dir=run_dir, total_env_steps=spec.steps,
-              num_envs=spec.num_envs, eval_episodes=spec.eval_episodes, scenario_overrides=spec.scenario_set,
-              algo_overrides=spec.algo_set, trainer_overrides=spec.trainer_set, device=spec.device,
-              resume=resumed, progress=False)
+        train(
+            spec.algo,
+            spec.preset,
+            seed=spec.seed,
+            run_dir=run_dir,
+            total_env_steps=spec.steps,
+            num_envs=spec.num_envs,
+            eval_episodes=spec.eval_episodes,
+            scenario_overrides=spec.scenario_set,
+            algo_overrides=spec.algo_set,
+            trainer_overrides=spec.trainer_set,
+            device=spec.device,
+            resume=resumed,
+            progress=False,
+        )
         record = evaluate_run(run_dir, episodes=spec.eval_episodes, device=spec.device, progress=False)
     except Exception:  # noqa: BLE001 - the sweep goes on and reports it
         return RunOutcome(spec.name, "failed", time.perf_counter() - start, None, traceback.format_exc())
-    return RunOutcome(spec.name, "resumed" if resumed else "trained", time.perf_counter() - start,
-                      int(record["checkpoint_env_steps"]))
+    return RunOutcome(
+        spec.name, "resumed" if resumed else "trained", time.perf_counter() - start, int(record["checkpoint_env_steps"])
+    )
 
 
 # ---------------------------------------------------------------------------- the local backend
@@ -306,8 +348,14 @@ def _worker_main(spec: RunSpec, conn: Connection) -> None:
     conn.close()
 
 
-def run_local(specs: list[RunSpec], report: Callable[[RunOutcome], None], *, workers: int,
-              tick: Callable[[list[RunSpec]], None] | None = None, tick_s: float = 30.0) -> None:
+def run_local(
+    specs: list[RunSpec],
+    report: Callable[[RunOutcome], None],
+    *,
+    workers: int,
+    tick: Callable[[list[RunSpec]], None] | None = None,
+    tick_s: float = 30.0,
+) -> None:
     """Each run in a process of its own, at most `workers` CPUs busy; `report` gets each outcome,
     `tick` the runs in progress every `tick_s` seconds. A process that dies without reporting
     (killed, out of memory) is a failed run."""
@@ -335,8 +383,13 @@ def run_local(specs: list[RunSpec], report: Callable[[RunOutcome], None], *, wor
                     outcome = receiver.recv()
                 except EOFError:
                     process.join()
-                    outcome = RunOutcome(spec.name, "failed", time.perf_counter() - started, None,
-                                         f"the worker process ended with exit code {process.exitcode} before reporting")
+                    outcome = RunOutcome(
+                        spec.name,
+                        "failed",
+                        time.perf_counter() - started,
+                        None,
+                        f"the worker process ended with exit code {process.exitcode} before reporting",
+                    )
                 receiver.close()
                 process.join()
                 report(outcome)
@@ -385,12 +438,15 @@ def _check_same_settings(sweep_dir: Path, grid: Grid) -> None:
     changed = [k for k in now if k not in AXES and before.get(k) != now[k]]
     if changed:
         details = "; ".join(f"{k}: {before.get(k)!r} then, {now[k]!r} now" for k in changed)
-        raise ConfigError(f"{sweep_dir} holds a sweep with other run settings ({details}); only "
-                          f"{', '.join(AXES)} may change on an existing sweep directory: sweep into a new one")
+        raise ConfigError(
+            f"{sweep_dir} holds a sweep with other run settings ({details}); only "
+            f"{', '.join(AXES)} may change on an existing sweep directory: sweep into a new one"
+        )
 
 
-def _write_sweep_json(sweep_dir: Path, grid: Grid, backend: str, specs: list[RunSpec],
-                      outcomes: Mapping[str, RunOutcome]) -> None:
+def _write_sweep_json(
+    sweep_dir: Path, grid: Grid, backend: str, specs: list[RunSpec], outcomes: Mapping[str, RunOutcome]
+) -> None:
     """The grid and every run's state. Runs of earlier invocations on the directory that this grid
     leaves out (another seed, say) keep their entries, and a skipped run keeps the wall time its
     training recorded, so the record covers the whole directory."""
@@ -404,9 +460,16 @@ def _write_sweep_json(sweep_dir: Path, grid: Grid, backend: str, specs: list[Run
     for spec in specs:
         outcome = outcomes.get(spec.name)
         path = os.path.relpath(spec.run_dir, sweep_dir)
-        seconds = round(outcome.seconds, 1) if outcome and outcome.status != "skipped" else previous.get(path, {}).get("seconds")
+        seconds = (
+            round(outcome.seconds, 1)
+            if outcome and outcome.status != "skipped"
+            else previous.get(path, {}).get("seconds")
+        )
         runs[path] = {
-            "algo": spec.algo, "preset": spec.preset, "seed": spec.seed, "path": path,
+            "algo": spec.algo,
+            "preset": spec.preset,
+            "seed": spec.seed,
+            "path": path,
             "status": outcome.status if outcome else "pending",
             "env_steps": outcome.env_steps if outcome else None,
             "seconds": seconds,
@@ -467,8 +530,12 @@ def sweep(
 
     try:
         if todo and backend == "local":
-            run_local(todo, report, workers=workers, tick=(lambda runs: [log(progress_line(r)) for r in runs])
-                      if progress else None)
+            run_local(
+                todo,
+                report,
+                workers=workers,
+                tick=(lambda runs: [log(progress_line(r)) for r in runs]) if progress else None,
+            )
         elif todo:
             from samarl.experiments.ray_backend import run_ray
 
@@ -482,7 +549,20 @@ def sweep(
 
 
 __all__ = [
-    "SWEEP_JSON", "BACKENDS", "Grid", "AlgoOverrides", "load_grid", "parse_list", "parse_seeds", "RunSpec",
-    "RunOutcome", "plan_runs", "completed_env_steps", "is_complete", "execute_run", "run_local", "SweepResult",
+    "SWEEP_JSON",
+    "BACKENDS",
+    "Grid",
+    "AlgoOverrides",
+    "load_grid",
+    "parse_list",
+    "parse_seeds",
+    "RunSpec",
+    "RunOutcome",
+    "plan_runs",
+    "completed_env_steps",
+    "is_complete",
+    "execute_run",
+    "run_local",
+    "SweepResult",
     "sweep",
 ]

@@ -61,36 +61,50 @@ def tracking_evaluator(env: TrackingEnv, seed: int):
     return evaluate
 
 
-
-def check_resumable(run_dir: Path, meta: Mapping[str, Any], algorithm: str, preset: str, scenario: dict[str, Any],
-                    num_envs: int) -> None:
+def check_resumable(
+    run_dir: Path, meta: Mapping[str, Any], algorithm: str, preset: str, scenario: dict[str, Any], num_envs: int
+) -> None:
     """Refuse to resume the run in `run_dir` (its run.json: `meta`) with settings that contradict its
     records, naming both values: a checkpoint of one algorithm or scenario would otherwise be read
     into another and fail deep inside, or train on worlds it was not trained on."""
-    recorded = {"algorithm (--algo)": meta.get("algorithm"), "preset (--preset)": meta.get("preset"),
-                "num_envs (--num-envs)": meta.get("trainer", {}).get("num_envs")}
+    recorded = {
+        "algorithm (--algo)": meta.get("algorithm"),
+        "preset (--preset)": meta.get("preset"),
+        "num_envs (--num-envs)": meta.get("trainer", {}).get("num_envs"),
+    }
     given = {"algorithm (--algo)": algorithm, "preset (--preset)": preset, "num_envs (--num-envs)": num_envs}
-    clashes = [f"{key}: the run has {recorded[key]!r}, given {given[key]!r}" for key in recorded
-               if recorded[key] is not None and recorded[key] != given[key]]
+    clashes = [
+        f"{key}: the run has {recorded[key]!r}, given {given[key]!r}"
+        for key in recorded
+        if recorded[key] is not None and recorded[key] != given[key]
+    ]
     if not clashes and read_json(run_dir / SCENARIO_JSON) != scenario:
         clashes.append("the scenario (--preset, --set) differs from the run's scenario.json")
     if clashes:
-        raise ConfigError(f"cannot resume {run_dir}: {'; '.join(clashes)}. Resume with the run's settings, "
-                          "or train into a new --run-dir")
+        raise ConfigError(
+            f"cannot resume {run_dir}: {'; '.join(clashes)}. Resume with the run's settings, "
+            "or train into a new --run-dir"
+        )
 
 
-def resumed_algorithm_settings(run_dir: Path, meta: Mapping[str, Any], algorithm: str,
-                               overrides: Mapping[str, Any] | None) -> dict[str, Any]:
+def resumed_algorithm_settings(
+    run_dir: Path, meta: Mapping[str, Any], algorithm: str, overrides: Mapping[str, Any] | None
+) -> dict[str, Any]:
     """The hyperparameters a resumed run continues with: those its run.json (`meta`) recorded. An
     override that repeats a recorded value is accepted; one that contradicts it is refused, naming both."""
     recorded = dict(meta.get("algorithm_config") or {})
     if overrides:
         given = algorithm_config(algorithm, {**recorded, **overrides}).model_dump(mode="json")
-        clashes = [f"{key}: the run has {recorded.get(key)!r}, given {given[key]!r}"
-                   for key in dotted_to_nested(dict(overrides)) if key in given and given[key] != recorded.get(key)]
+        clashes = [
+            f"{key}: the run has {recorded.get(key)!r}, given {given[key]!r}"
+            for key in dotted_to_nested(dict(overrides))
+            if key in given and given[key] != recorded.get(key)
+        ]
         if clashes:
-            raise ConfigError(f"cannot resume {run_dir} with other hyperparameters ({'; '.join(clashes)}); "
-                              "resume without --algo-set, or train into a new --run-dir")
+            raise ConfigError(
+                f"cannot resume {run_dir} with other hyperparameters ({'; '.join(clashes)}); "
+                "resume without --algo-set, or train into a new --run-dir"
+            )
     return recorded
 
 
@@ -117,12 +131,19 @@ def train(
     algorithm, preset and scenario."""
     # The trainer settings that the arguments set, and that build the worlds (training and evaluation):
     # an override of one would leave the worlds built for the argument's value.
-    taken = {"total_env_steps": "total_env_steps (--steps)", "num_envs": "num_envs (--num-envs)",
-             "eval_episodes": "eval_episodes (--eval-episodes)", "seed": "seed (--seed)", "run_dir": "run_dir (--run-dir)"}
+    taken = {
+        "total_env_steps": "total_env_steps (--steps)",
+        "num_envs": "num_envs (--num-envs)",
+        "eval_episodes": "eval_episodes (--eval-episodes)",
+        "seed": "seed (--seed)",
+        "run_dir": "run_dir (--run-dir)",
+    }
     clashes = sorted(set(trainer_overrides or {}) & set(taken))
     if clashes:
-        raise ConfigError(f"trainer setting(s) {', '.join(clashes)} cannot be overridden: they are train()'s own "
-                          f"arguments, set them there: {', '.join(taken[k] for k in clashes)}")
+        raise ConfigError(
+            f"trainer setting(s) {', '.join(clashes)} cannot be overridden: they are train()'s own "
+            f"arguments, set them there: {', '.join(taken[k] for k in clashes)}"
+        )
     run_dir = Path(run_dir)
     resuming = resume and (run_dir / "checkpoint.pt").exists()
     # A resumed run keeps its worlds and evaluation episodes; a new one takes the algorithm's worlds and 20.
@@ -150,10 +171,18 @@ def train(
         # actions it sampled itself, so it starts without warm-up unless told otherwise.
         warmup = {} if isinstance(algo, OffPolicyAlgorithm) else {"warmup_steps": 0}
         try:
-            trainer_cfg = TrainerConfig.model_validate({
-                "total_env_steps": total_env_steps, "num_envs": num_envs, "eval_episodes": eval_episodes,
-                "seed": seed, "run_dir": str(run_dir), "progress": progress, **warmup, **(trainer_overrides or {}),
-            })
+            trainer_cfg = TrainerConfig.model_validate(
+                {
+                    "total_env_steps": total_env_steps,
+                    "num_envs": num_envs,
+                    "eval_episodes": eval_episodes,
+                    "seed": seed,
+                    "run_dir": str(run_dir),
+                    "progress": progress,
+                    **warmup,
+                    **(trainer_overrides or {}),
+                }
+            )
         except ValidationError as exc:
             raise ConfigError(format_validation_error("trainer settings", exc, TrainerConfig)) from None
         run_dir.mkdir(parents=True, exist_ok=True)
@@ -166,4 +195,3 @@ def train(
 
 
 __all__ = ["train", "check_resumable", "tracking_evaluator", "EVAL_SEED_OFFSET", "TRACKING_ALGO_DEFAULTS"]
-

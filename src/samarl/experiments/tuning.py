@@ -37,10 +37,22 @@ TUNING_SEEDS = (10, 11)
 
 # protocol B of docs/validation.md (8 copies, 2 500 warm-up steps, one update per batched step,
 # batch 256) for the off-policy learners; protocols C and D at 200 000 steps for the on-policy ones
-OFF_POLICY = {"env_steps": 30_000, "num_envs": 8, "warmup": 2_500, "updates_per_step": 1.0,
-              "eval_interval": 10_000, "eval_episodes": 20}
-MAPPO_PROTOCOL = {"env_steps": 200_000, "num_envs": 32, "warmup": 0, "updates_per_step": 1.0,
-                  "eval_interval": 50_000, "eval_episodes": 50}
+OFF_POLICY = {
+    "env_steps": 30_000,
+    "num_envs": 8,
+    "warmup": 2_500,
+    "updates_per_step": 1.0,
+    "eval_interval": 10_000,
+    "eval_episodes": 20,
+}
+MAPPO_PROTOCOL = {
+    "env_steps": 200_000,
+    "num_envs": 32,
+    "warmup": 0,
+    "updates_per_step": 1.0,
+    "eval_interval": 50_000,
+    "eval_episodes": 50,
+}
 MAA3C_PROTOCOL = {**MAPPO_PROTOCOL, "num_envs": 4}
 
 
@@ -56,8 +68,9 @@ class TuningCell:
 
 
 def _off_policy(name: str, fixed: dict | None = None) -> TuningCell:
-    return TuningCell(name, ("actor_lr", "critic_lr"), (3e-4, 1e-3, 3e-3), OFF_POLICY,
-                      {"batch_size": 256, **(fixed or {})})
+    return TuningCell(
+        name, ("actor_lr", "critic_lr"), (3e-4, 1e-3, 3e-3), OFF_POLICY, {"batch_size": 256, **(fixed or {})}
+    )
 
 
 GRID: dict[str, TuningCell] = {
@@ -117,7 +130,10 @@ def sweep(algorithms: list[str], seeds: tuple[int, ...], out: Path) -> dict:
         started = time.time()
         finals = {v: [run_cell(cell, v, s, out)["return_mean"] for s in seeds] for v in cell.values}
         summary[name] = {
-            "keys": list(cell.keys), "protocol": cell.protocol, "fixed": cell.fixed, "seeds": list(seeds),
+            "keys": list(cell.keys),
+            "protocol": cell.protocol,
+            "fixed": cell.fixed,
+            "seeds": list(seeds),
             "configured": configured_value(cell),
             "final_returns": {f"{v:g}": r for v, r in finals.items()},
             "chosen": verdict(cell, finals),
@@ -133,11 +149,14 @@ def stored_summaries(out: Path) -> dict:
 
 
 def markdown(summary: dict) -> str:
-    lines = ["| algorithm | swept | value: final return per seed (mean) | configured | rule keeps |",
-             "|---|---|---|---:|---:|"]
+    lines = [
+        "| algorithm | swept | value: final return per seed (mean) | configured | rule keeps |",
+        "|---|---|---|---:|---:|",
+    ]
     for name, row in summary.items():
         cells = "; ".join(
-            f"{v}: {', '.join(f'{r:.2f}' for r in rs)} ({np.mean(rs):.2f})" for v, rs in row["final_returns"].items())
+            f"{v}: {', '.join(f'{r:.2f}' for r in rs)} ({np.mean(rs):.2f})" for v, rs in row["final_returns"].items()
+        )
         lines.append(f"| {name} | {' = '.join(row['keys'])} | {cells} | {row['configured']:g} | {row['chosen']:g} |")
     return "\n".join(lines)
 

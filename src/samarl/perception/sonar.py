@@ -86,11 +86,13 @@ def _converted_covariance_cf(
     cos_e, sin_e = torch.cos(elevation), torch.sin(elevation)
     zero = torch.zeros_like(range_m)
     # Rows: the unit directions of d/dr, d/db / r, d/de / r; their weights s_r^2, (r s_b)^2, (r s_e)^2.
-    axes = torch.stack((
-        torch.stack((cos_e * cos_b, cos_e * sin_b, sin_e)),
-        torch.stack((-cos_e * sin_b, cos_e * cos_b, zero)),
-        torch.stack((-sin_e * cos_b, -sin_e * sin_b, cos_e)),
-    ))  # [3 (column of J), 3 (x, y, z), ...]
+    axes = torch.stack(
+        (
+            torch.stack((cos_e * cos_b, cos_e * sin_b, sin_e)),
+            torch.stack((-cos_e * sin_b, cos_e * cos_b, zero)),
+            torch.stack((-sin_e * cos_b, -sin_e * sin_b, cos_e)),
+        )
+    )  # [3 (column of J), 3 (x, y, z), ...]
     r2 = range_m * range_m
     weight = torch.stack((sigma_range_m * sigma_range_m, sigma_bearing_rad**2 * r2, sigma_elevation_rad**2 * r2))
     weighted = axes * weight[:, None]
@@ -139,13 +141,20 @@ def sonar_geometry(observer_pos: torch.Tensor, target_pos: torch.Tensor) -> Sona
     torch.sub(channels_first(target_pos, 1)[:, :, None, :], channels_first(observer_pos, 1)[:, :, :, None], out=rel)
     horizontal = torch.hypot(rel[0], rel[1])
     return SonarGeometry(
-        rel=rel, range_m=torch.hypot(horizontal, rel[2]), horizontal_m=horizontal,
-        bearing=torch.atan2(rel[1], rel[0]), elevation=torch.atan2(rel[2], horizontal),
+        rel=rel,
+        range_m=torch.hypot(horizontal, rel[2]),
+        horizontal_m=horizontal,
+        bearing=torch.atan2(rel[1], rel[0]),
+        elevation=torch.atan2(rel[2], horizontal),
     )
 
 
 def _able_to_see(
-    shape: torch.Size, alive: torch.Tensor | None, blocked: torch.Tensor | None, dtype: torch.dtype, device: torch.device
+    shape: torch.Size,
+    alive: torch.Tensor | None,
+    blocked: torch.Tensor | None,
+    dtype: torch.dtype,
+    device: torch.device,
 ) -> torch.Tensor:
     """[B, N, M] 0/1: the observer is alive and its line of sight to the target is clear."""
     ok = torch.ones(shape, dtype=dtype, device=device)
@@ -242,7 +251,9 @@ def active_sonar(
     # The receiver only knows what it measured: the covariance uses the measured range in sigma_r.
     sigma_range_measured = (range_m * cfg.sigma_range_frac).add_(cfg.sigma_range_m).mul_(cfg.noise_scale)
     rel_pos = _polar_to_cartesian_cf(range_m, bearing, elevation) * detected
-    rel_cov = _converted_covariance_cf(range_m, bearing, elevation, sigma_range_measured, sigma_bearing, sigma_elevation)
+    rel_cov = _converted_covariance_cf(
+        range_m, bearing, elevation, sigma_range_measured, sigma_bearing, sigma_elevation
+    )
     eye = torch.eye(3, dtype=dtype, device=device).view(3, 3, *([1] * len(shape)))
     return ActiveDetections(
         detected=detected > 0,
@@ -275,8 +286,10 @@ def passive_sonar(
     draw = torch.rand(shape, generator=generator, dtype=dtype, device=device)
     noise = torch.randn(shape, generator=generator, dtype=dtype, device=device)
     if not cfg.enabled:
-        return PassiveDetections(detected=torch.zeros(shape, dtype=torch.bool, device=device),
-                                 bearing=torch.zeros(shape, dtype=dtype, device=device))
+        return PassiveDetections(
+            detected=torch.zeros(shape, dtype=torch.bool, device=device),
+            bearing=torch.zeros(shape, dtype=dtype, device=device),
+        )
     detected = (
         _able_to_see(shape, alive, blocked, dtype, device)
         * le(geo.range_m, cfg.max_range_m)

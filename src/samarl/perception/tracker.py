@@ -91,7 +91,9 @@ def _inverse_cf(S: torch.Tensor) -> torch.Tensor:
     (a, b, c), (d, e, f), (g, h, i) = S[0], S[1], S[2]
     A, B, C = e * i - f * h, f * g - d * i, d * h - e * g
     inv_det = 1.0 / (a * A + b * B + c * C)
-    adj = torch.stack((A, c * h - b * i, b * f - c * e, B, a * i - c * g, c * d - a * f, C, b * g - a * h, a * e - b * d))
+    adj = torch.stack(
+        (A, c * h - b * i, b * f - c * e, B, a * i - c * g, c * d - a * f, C, b * g - a * h, a * e - b * d)
+    )
     return (adj * inv_det).view(3, 3, *S.shape[2:])
 
 
@@ -218,7 +220,10 @@ def kf_predict(track: TrackState, dt: float, cfg: TrackerConfig) -> TrackState:
     torch.addcmul(x[:3], x[3:], dt_m, out=x_new[:3])
     x_new[3:] = x[3:]
     return TrackState(
-        x=channels_last(x_new, 1).contiguous(), P=channels_last(out, 2), age_s=track.age_s + dt, initialised=track.initialised
+        x=channels_last(x_new, 1).contiguous(),
+        P=channels_last(out, 2),
+        age_s=track.age_s + dt,
+        initialised=track.initialised,
     )
 
 
@@ -244,7 +249,9 @@ def kf_update_position(track: TrackState, z: torch.Tensor, R: torch.Tensor, vali
     KHP = _matmul_cf(K, P[:3])  # [6, 6, B, N]
     P_new = torch.addcmul(P, KHP + KHP.transpose(0, 1), -0.5 * m)  # P - sym(K H P) where applied
     return TrackState(
-        x=channels_last(x_new, 1).contiguous(), P=channels_last(P_new, 2), age_s=track.age_s * (1.0 - m),
+        x=channels_last(x_new, 1).contiguous(),
+        P=channels_last(P_new, 2),
+        age_s=track.age_s * (1.0 - m),
         initialised=track.initialised,
     )
 
@@ -310,6 +317,8 @@ def kf_update_bearing(
     # P - K S K^T = P - P H^T H P / S: the outer product is symmetric as computed.
     P_new = torch.addcmul(P, PHt[:, None] * PHt[None, :], -m / S)
     return TrackState(
-        x=channels_last(x_new, 1).contiguous(), P=channels_last(P_new, 2), age_s=track.age_s * (1.0 - m),
+        x=channels_last(x_new, 1).contiguous(),
+        P=channels_last(P_new, 2),
+        age_s=track.age_s * (1.0 - m),
         initialised=track.initialised,
     )

@@ -21,13 +21,28 @@ import numpy as np  # noqa: E402
 
 # The paper's names, SA-MARL first and then the baselines in the paper's order.
 ALGORITHM_LABELS = {
-    "samarl": "SA-MARL", "dsbm": "DSBM", "maa3c": "MA-A3C", "maac": "MAAC",
-    "maddpg": "MADDPG", "mappo": "MAPPO", "masac": "MASAC", "matd3": "MATD3",
+    "samarl": "SA-MARL",
+    "dsbm": "DSBM",
+    "maa3c": "MA-A3C",
+    "maac": "MAAC",
+    "maddpg": "MADDPG",
+    "mappo": "MAPPO",
+    "masac": "MASAC",
+    "matd3": "MATD3",
 }
 REFERENCE_LABELS = {"scripted": "scripted (reference)", "random": "random (reference)"}
 # SA-MARL is the red curve in the paper; the baselines take the other tab10 colours.
-_BASELINE_COLORS = ("tab:blue", "tab:orange", "tab:green", "tab:purple", "tab:brown", "tab:pink",
-                    "tab:olive", "tab:cyan", "tab:gray")
+_BASELINE_COLORS = (
+    "tab:blue",
+    "tab:orange",
+    "tab:green",
+    "tab:purple",
+    "tab:brown",
+    "tab:pink",
+    "tab:olive",
+    "tab:cyan",
+    "tab:gray",
+)
 _REFERENCE_COLORS = {"scripted": "0.15", "random": "0.6"}
 
 
@@ -64,7 +79,9 @@ def _legend_and_caption(fig, handles, caption: str, ncol: int, legend_right: boo
         if legend_right:
             fig.legend(handles=handles, loc="center left", bbox_to_anchor=(1.0, 0.5), frameon=False, fontsize=10)
         else:
-            fig.legend(handles=handles, loc="lower center", bbox_to_anchor=(0.5, 1.0), ncol=ncol, frameon=False, fontsize=10)
+            fig.legend(
+                handles=handles, loc="lower center", bbox_to_anchor=(0.5, 1.0), ncol=ncol, frameon=False, fontsize=10
+            )
     if caption:
         width_chars = int(fig.get_figwidth() * 15)
         fig.text(0.5, -0.01, textwrap.fill(caption, width_chars), ha="center", va="top", fontsize=8.5, color="0.25")
@@ -119,8 +136,17 @@ def plot_convergence(panels: list[list[Panel]], stem, caption: str) -> list[Path
             ax.set_title(panel.title, fontsize=11)
             ax.grid(alpha=0.3)
             if not panel.curves:
-                ax.text(0.5, 0.5, panel.note or "no runs", ha="center", va="center", transform=ax.transAxes,
-                        fontsize=10, color="0.4", wrap=True)
+                ax.text(
+                    0.5,
+                    0.5,
+                    panel.note or "no runs",
+                    ha="center",
+                    va="center",
+                    transform=ax.transAxes,
+                    fontsize=10,
+                    color="0.4",
+                    wrap=True,
+                )
                 ax.set_xticks([])
                 ax.set_yticks([])
                 continue
@@ -129,15 +155,23 @@ def plot_convergence(panels: list[list[Panel]], stem, caption: str) -> list[Path
                 if curve is None or len(curve.x) == 0:
                     continue
                 single = curve.seeds < 2
-                ax.plot(curve.x, curve.mean, color=col[name], lw=1.6, ls="--" if single else "-",
-                        zorder=3 if name == "samarl" else 2)
+                ax.plot(
+                    curve.x,
+                    curve.mean,
+                    color=col[name],
+                    lw=1.6,
+                    ls="--" if single else "-",
+                    zorder=3 if name == "samarl" else 2,
+                )
                 if not single:
                     ax.fill_between(curve.x, curve.low, curve.high, color=col[name], alpha=0.18, lw=0)
             ax.set_xlabel("training episodes")
             ax.set_ylabel("average episode return")
             ax.set_xlim(left=0)
             if panel.note:
-                ax.text(0.99, 0.02, panel.note, ha="right", va="bottom", transform=ax.transAxes, fontsize=7.5, color="0.35")
+                ax.text(
+                    0.99, 0.02, panel.note, ha="right", va="bottom", transform=ax.transAxes, fontsize=7.5, color="0.35"
+                )
     fig.tight_layout()
     handles = [matplotlib.lines.Line2D([], [], color=col[n], lw=2, label=label(n)) for n in names]
     _legend_and_caption(fig, handles, caption, ncol=min(len(handles), 8))
@@ -161,8 +195,12 @@ def _finite_interval(b: Bar) -> bool:
 
 
 def _patches(names: list[str], col: dict[str, str]) -> list:
-    return [matplotlib.patches.Patch(facecolor=col[n], hatch="//" if n in REFERENCE_LABELS else None,
-                                     edgecolor="white", label=label(n)) for n in names]
+    return [
+        matplotlib.patches.Patch(
+            facecolor=col[n], hatch="//" if n in REFERENCE_LABELS else None, edgecolor="white", label=label(n)
+        )
+        for n in names
+    ]
 
 
 def plot_polar_bars(values: dict[str, dict[str, Bar]], stem, title: str, caption: str = "") -> list[Path]:
@@ -187,11 +225,24 @@ def plot_polar_bars(values: dict[str, dict[str, Bar]], stem, title: str, caption
             if bar is None or not math.isfinite(bar.mean):
                 continue
             theta = start + (k + 0.5) * width
-            ax.bar(theta, bar.mean, width=width * 0.92, bottom=hole, color=col[name],
-                   hatch="//" if name in REFERENCE_LABELS else None, edgecolor="white", linewidth=0.5)
+            ax.bar(
+                theta,
+                bar.mean,
+                width=width * 0.92,
+                bottom=hole,
+                color=col[name],
+                hatch="//" if name in REFERENCE_LABELS else None,
+                edgecolor="white",
+                linewidth=0.5,
+            )
             # a short foot in the bar's colour, so that an accuracy of 0 is seen as 0, not as missing
-            ax.plot(np.linspace(theta - 0.46 * width, theta + 0.46 * width, 5), np.full(5, hole - 0.012),
-                    color=col[name], lw=2.5, solid_capstyle="butt")
+            ax.plot(
+                np.linspace(theta - 0.46 * width, theta + 0.46 * width, 5),
+                np.full(5, hole - 0.012),
+                color=col[name],
+                lw=2.5,
+                solid_capstyle="butt",
+            )
             if _finite_interval(bar):
                 lo, hi = max(bar.low, 0.0), min(bar.high, 1.0)
                 ax.plot([theta, theta], [hole + lo, hole + hi], color="black", lw=0.9)
@@ -202,8 +253,16 @@ def plot_polar_bars(values: dict[str, dict[str, Bar]], stem, title: str, caption
     ax.set_yticks([hole + t for t in ticks])
     ax.set_yticklabels([])
     for t in ticks:  # on the boundary before the first sector, in the gap between two sectors
-        ax.text(0.0, hole + t, f"{t:.0%}", ha="center", va="center", fontsize=8, color="0.3",
-                bbox={"facecolor": "white", "edgecolor": "none", "pad": 0.6})
+        ax.text(
+            0.0,
+            hole + t,
+            f"{t:.0%}",
+            ha="center",
+            va="center",
+            fontsize=8,
+            color="0.3",
+            bbox={"facecolor": "white", "edgecolor": "none", "pad": 0.6},
+        )
     ax.set_xticks([])
     ax.spines["polar"].set_visible(False)
     ax.grid(alpha=0.35)
@@ -235,9 +294,18 @@ def plot_grouped_bars(panels: list[tuple[str, dict[str, dict[str, Bar]]]], stem,
                 err_lo.append(bar.mean - bar.low if finite else 0.0)
                 err_hi.append(bar.high - bar.mean if finite else 0.0)
             if xs:
-                ax.bar(xs, means, width=width * 0.92, color=col[name], hatch="//" if name in REFERENCE_LABELS else None,
-                       edgecolor="white", linewidth=0.5, yerr=[err_lo, err_hi], capsize=2.5,
-                       error_kw={"elinewidth": 0.9, "ecolor": "black"})
+                ax.bar(
+                    xs,
+                    means,
+                    width=width * 0.92,
+                    color=col[name],
+                    hatch="//" if name in REFERENCE_LABELS else None,
+                    edgecolor="white",
+                    linewidth=0.5,
+                    yerr=[err_lo, err_hi],
+                    capsize=2.5,
+                    error_kw={"elinewidth": 0.9, "ecolor": "black"},
+                )
         ax.set_xticks(range(len(scenarios)))
         ax.set_xticklabels(scenarios, rotation=20, ha="right")
         ax.set_ylabel(ylabel)

@@ -43,8 +43,16 @@ def write_replay(scene: SceneData, path: str, *, stride: int | None = None, trai
     os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
     # validate=False: the dicts are built from fixed templates here, and plotly's validation of
     # every frame takes longer than building them.
-    pio.write_html(fig, file=path, include_plotlyjs=True, full_html=True, auto_play=False, validate=False,
-                   default_height="96vh", config={"displaylogo": False, "responsive": True})
+    pio.write_html(
+        fig,
+        file=path,
+        include_plotlyjs=True,
+        full_html=True,
+        auto_play=False,
+        validate=False,
+        default_height="96vh",
+        config={"displaylogo": False, "responsive": True},
+    )
     return path
 
 
@@ -86,9 +94,15 @@ def _seafloor(scene: SceneData) -> dict:
     xs = np.linspace(-half, half, depth.shape[0])[idx]
     z = -depth[np.ix_(idx, idx)]
     return {
-        "type": "surface", "name": "seafloor", "showlegend": True, "showscale": False, "hoverinfo": "skip",
+        "type": "surface",
+        "name": "seafloor",
+        "showlegend": True,
+        "showscale": False,
+        "hoverinfo": "skip",
         # Surface z is indexed [y, x]; the terrain grid is [x, y] (world.terrain).
-        "x": _r(xs), "y": _r(xs), "z": _r(z.T),
+        "x": _r(xs),
+        "y": _r(xs),
+        "z": _r(z.T),
         "colorscale": [[0.0, "#5e4b36"], [1.0, "#d8c79f"]],  # deeper is darker
         "lighting": {"ambient": 0.65, "diffuse": 0.6, "specular": 0.05},
     }
@@ -105,10 +119,19 @@ def _obstacles(scene: SceneData) -> dict:
         verts.append(v)
     v, t = np.concatenate(verts), np.concatenate(tris)
     return {
-        "type": "mesh3d", "name": "obstacles", "showlegend": True, "hoverinfo": "skip",
-        "x": _r(v[:, 0]), "y": _r(v[:, 1]), "z": _r(v[:, 2]),
-        "i": t[:, 0].tolist(), "j": t[:, 1].tolist(), "k": t[:, 2].tolist(),
-        "color": "#6e6e6e", "opacity": 0.6, "flatshading": True,
+        "type": "mesh3d",
+        "name": "obstacles",
+        "showlegend": True,
+        "hoverinfo": "skip",
+        "x": _r(v[:, 0]),
+        "y": _r(v[:, 1]),
+        "z": _r(v[:, 2]),
+        "i": t[:, 0].tolist(),
+        "j": t[:, 1].tolist(),
+        "k": t[:, 2].tolist(),
+        "color": "#6e6e6e",
+        "opacity": 0.6,
+        "flatshading": True,
     }
 
 
@@ -141,24 +164,52 @@ def _moving(scene: SceneData, t: int, stride: int, trail: int) -> list[dict]:
     ring = np.linspace(0, 2 * np.pi, RING_VERTICES)
     for j in range(scene.target_pos.shape[1]):
         col, group, c = _target_color(j), f"target {j + 1}", scene.target_pos[t, j]
-        traces.append(_points(c[None], name=group, legendgroup=group, showlegend=True,
-                              marker={"symbol": "diamond", "size": 8, "color": col, "line": {"color": "black", "width": 1}},
-                              text=[group]))
+        traces.append(
+            _points(
+                c[None],
+                name=group,
+                legendgroup=group,
+                showlegend=True,
+                marker={"symbol": "diamond", "size": 8, "color": col, "line": {"color": "black", "width": 1}},
+                text=[group],
+            )
+        )
         rim = c + scene.d_target_m * np.stack([np.cos(ring), np.sin(ring), np.zeros_like(ring)], -1)
         traces.append(_line(rim, name=f"{group}: desired ring", legendgroup=group, line={"color": col, "width": 2}))
-        traces.append(_line(scene.target_pos[past, j], name=f"{group}: track", legendgroup=group,
-                            line={"color": col, "width": 2, "dash": "dash"}))
+        traces.append(
+            _line(
+                scene.target_pos[past, j],
+                name=f"{group}: track",
+                legendgroup=group,
+                line={"color": col, "width": 2, "dash": "dash"},
+            )
+        )
     alive, role, assigned = scene.alive[t], scene.role_at(t), scene.assignment[t]
     color = [_target_color(int(a)) if ok else DEAD_COLOR for a, ok in zip(assigned, alive)]
     for i in range(scene.auv_pos.shape[1]):
-        traces.append(_line(scene.auv_pos[past, i], name=f"AUV {i + 1} trail", legendgroup="trails",
-                            line={"color": color[i], "width": 3}))
+        traces.append(
+            _line(
+                scene.auv_pos[past, i],
+                name=f"AUV {i + 1} trail",
+                legendgroup="trails",
+                line={"color": color[i], "width": 3},
+            )
+        )
     for (name, marker), sel in zip(AUV_KINDS, (alive & (role == 1), alive & (role != 1), ~alive)):
         ids = np.flatnonzero(sel)
-        traces.append(_points(scene.auv_pos[t, ids], name=name, legendgroup=name, showlegend=False,
-                              marker={**marker, "color": [color[i] for i in ids], "line": {"color": "black", "width": 1}},
-                              text=[f"AUV {i + 1} · {name} · target {assigned[i] + 1}" for i in ids]))
-    traces.append(_line(_link_segments(scene, t), name=LINKS, legendgroup=LINKS, line={"color": LINK_COLOR, "width": 1.5}))
+        traces.append(
+            _points(
+                scene.auv_pos[t, ids],
+                name=name,
+                legendgroup=name,
+                showlegend=False,
+                marker={**marker, "color": [color[i] for i in ids], "line": {"color": "black", "width": 1}},
+                text=[f"AUV {i + 1} · {name} · target {assigned[i] + 1}" for i in ids],
+            )
+        )
+    traces.append(
+        _line(_link_segments(scene, t), name=LINKS, legendgroup=LINKS, line={"color": LINK_COLOR, "width": 1.5})
+    )
     return traces
 
 
@@ -170,12 +221,32 @@ def _legend_keys() -> list[dict]:
     legendgroup stays, and clicking it still hides the whole group.
     """
     nothing = {"x": [None], "y": [None], "z": [None], "type": "scatter3d", "hoverinfo": "skip", "showlegend": True}
-    keys = [{**nothing, "mode": "markers", "name": name, "legendgroup": name,
-             "marker": {**marker, "color": DEAD_COLOR if name == "dead AUV" else "white", "line": {"color": "black", "width": 1}}}
-            for name, marker in AUV_KINDS]
-    keys.append({**nothing, "mode": "lines", "name": "AUV trails (colour: assigned target)", "legendgroup": "trails",
-                 "line": {"color": "#555555", "width": 3}})
-    keys.append({**nothing, "mode": "lines", "name": LINKS, "legendgroup": LINKS, "line": {"color": LINK_COLOR, "width": 1.5}})
+    keys = [
+        {
+            **nothing,
+            "mode": "markers",
+            "name": name,
+            "legendgroup": name,
+            "marker": {
+                **marker,
+                "color": DEAD_COLOR if name == "dead AUV" else "white",
+                "line": {"color": "black", "width": 1},
+            },
+        }
+        for name, marker in AUV_KINDS
+    ]
+    keys.append(
+        {
+            **nothing,
+            "mode": "lines",
+            "name": "AUV trails (colour: assigned target)",
+            "legendgroup": "trails",
+            "line": {"color": "#555555", "width": 3},
+        }
+    )
+    keys.append(
+        {**nothing, "mode": "lines", "name": LINKS, "legendgroup": LINKS, "line": {"color": LINK_COLOR, "width": 1.5}}
+    )
     return keys
 
 
@@ -230,22 +301,42 @@ def _layout(scene: SceneData, steps: list[int]) -> dict:
             "zaxis": {"title": {"text": "z [m] (surface 0)"}, "range": [-depth - 5, 0], "dtick": 40, **water},
             # The arena is about four times wider than deep: at true aspect every depth change
             # would look flat, so z is stretched about 1.5 times.
-            "aspectmode": "manual", "aspectratio": {"x": 1, "y": 1, "z": 0.4},
+            "aspectmode": "manual",
+            "aspectratio": {"x": 1, "y": 1, "z": 0.4},
             "camera": {"eye": {"x": 0.9, "y": -1.15, "z": 0.55}, "center": {"x": 0, "y": 0, "z": -0.1}},
         },
-        "updatemenus": [{
-            "type": "buttons", "direction": "left", "x": 0.02, "y": 0.02, "xanchor": "left", "yanchor": "bottom",
-            "pad": {"r": 10, "t": 10},
-            "buttons": [
-                {"label": "▶ play", "method": "animate",
-                 "args": [None, {**frame_now, "frame": {"duration": 80, "redraw": True}, "fromcurrent": True}]},
-                {"label": "❚❚ pause", "method": "animate", "args": [[None], frame_now]},
-            ],
-        }],
-        "sliders": [{
-            "x": 0.2, "y": 0.02, "len": 0.78, "xanchor": "left", "yanchor": "bottom", "pad": {"t": 10},
-            "currentvalue": {"prefix": "t = ", "suffix": " s", "font": {"color": "#333"}},
-            "font": {"color": "rgba(0,0,0,0)"},  # up to MAX_FRAMES tick labels would overprint each other
-            "steps": [{"label": f"{t * scene.dt_s:g}", "method": "animate", "args": [[str(t)], frame_now]} for t in steps],
-        }],
+        "updatemenus": [
+            {
+                "type": "buttons",
+                "direction": "left",
+                "x": 0.02,
+                "y": 0.02,
+                "xanchor": "left",
+                "yanchor": "bottom",
+                "pad": {"r": 10, "t": 10},
+                "buttons": [
+                    {
+                        "label": "▶ play",
+                        "method": "animate",
+                        "args": [None, {**frame_now, "frame": {"duration": 80, "redraw": True}, "fromcurrent": True}],
+                    },
+                    {"label": "❚❚ pause", "method": "animate", "args": [[None], frame_now]},
+                ],
+            }
+        ],
+        "sliders": [
+            {
+                "x": 0.2,
+                "y": 0.02,
+                "len": 0.78,
+                "xanchor": "left",
+                "yanchor": "bottom",
+                "pad": {"t": 10},
+                "currentvalue": {"prefix": "t = ", "suffix": " s", "font": {"color": "#333"}},
+                "font": {"color": "rgba(0,0,0,0)"},  # up to MAX_FRAMES tick labels would overprint each other
+                "steps": [
+                    {"label": f"{t * scene.dt_s:g}", "method": "animate", "args": [[str(t)], frame_now]} for t in steps
+                ],
+            }
+        ],
     }

@@ -20,15 +20,23 @@ def _draw_world(ax, scene: SceneData) -> None:
     half = scene.arena_size_m / 2
     xs = np.linspace(-half, half, G)
     X, Y = np.meshgrid(xs, xs, indexing="ij")
-    ax.plot_surface(X, Y, -scene.terrain_depth, cmap="gist_earth", alpha=0.35, linewidth=0, antialiased=False, rstride=1, cstride=1)
+    ax.plot_surface(
+        X, Y, -scene.terrain_depth, cmap="gist_earth", alpha=0.35, linewidth=0, antialiased=False, rstride=1, cstride=1
+    )
     u, v = np.mgrid[0 : 2 * np.pi : 16j, 0 : np.pi : 9j]
     for c, r, cyl in zip(scene.obstacle_center, scene.obstacle_radius, scene.obstacle_is_cylinder):
         if cyl:
             th, z = np.meshgrid(np.linspace(0, 2 * np.pi, 16), np.linspace(-scene.terrain_depth.max(), c[2], 6))
             ax.plot_surface(c[0] + r * np.cos(th), c[1] + r * np.sin(th), z, color="dimgray", alpha=0.4, linewidth=0)
         else:
-            ax.plot_surface(c[0] + r * np.cos(u) * np.sin(v), c[1] + r * np.sin(u) * np.sin(v), c[2] + r * np.cos(v),
-                            color="dimgray", alpha=0.4, linewidth=0)
+            ax.plot_surface(
+                c[0] + r * np.cos(u) * np.sin(v),
+                c[1] + r * np.sin(u) * np.sin(v),
+                c[2] + r * np.cos(v),
+                color="dimgray",
+                alpha=0.4,
+                linewidth=0,
+            )
 
 
 def _draw_phase(ax, scene: SceneData, t: int, trail: int) -> None:
@@ -40,8 +48,14 @@ def _draw_phase(ax, scene: SceneData, t: int, trail: int) -> None:
         ax.scatter(*p[-1], color=col, marker="*", s=120, edgecolor="k", depthshade=False)
         ring = np.linspace(0, 2 * np.pi, 40)
         c = scene.target_pos[t, j]
-        ax.plot(c[0] + scene.d_target_m * np.cos(ring), c[1] + scene.d_target_m * np.sin(ring), np.full(40, c[2]),
-                color=col, lw=0.6, alpha=0.7)
+        ax.plot(
+            c[0] + scene.d_target_m * np.cos(ring),
+            c[1] + scene.d_target_m * np.sin(ring),
+            np.full(40, c[2]),
+            color=col,
+            lw=0.6,
+            alpha=0.7,
+        )
     for i in range(scene.auv_pos.shape[1]):
         col = TARGET_COLORS(int(scene.assignment[t, i]) % 10)
         p = scene.auv_pos[lo : t + 1, i]
@@ -79,8 +93,12 @@ def plot_phases(scene: SceneData, path: str, trail: int = 60, zoom: bool = True)
         ax.set_title(f"{label} phase (t = {t} s)")
     if scene.title:
         fig.suptitle(scene.title, fontsize=13)
-    fig.text(0.01, 0.01, "colour: assigned target; ▲ cluster head, ● follower; ★ target with its desired ring; dashed: target track",
-             fontsize=8)
+    fig.text(
+        0.01,
+        0.01,
+        "colour: assigned target; ▲ cluster head, ● follower; ★ target with its desired ring; dashed: target track",
+        fontsize=8,
+    )
     # leave the top band to the figure title so that it does not sit on the middle panel's title
     fig.tight_layout(rect=(0, 0.03, 1, 0.93 if scene.title else 1))
     os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)

@@ -54,14 +54,25 @@ class AUVState(TensorState):
 
     @classmethod
     def from_packed(
-        cls, pos: torch.Tensor, rates: torch.Tensor, angles: torch.Tensor, vel_water: torch.Tensor, vel_ground: torch.Tensor
+        cls,
+        pos: torch.Tensor,
+        rates: torch.Tensor,
+        angles: torch.Tensor,
+        vel_water: torch.Tensor,
+        vel_ground: torch.Tensor,
     ) -> "AUVState":
         """The state of channel-first pos, vel_water, vel_ground [3, B, N] (stored [B, N, 3]) whose
         scalar fields are the rows of `rates` and `angles` (views, no copy)."""
         vector = lambda t: channels_last(t, 1).contiguous()  # noqa: E731
         return cls(
-            pos=vector(pos), yaw=angles[0], pitch=angles[1], surge=rates[0], yaw_rate=rates[1], pitch_rate=rates[2],
-            vel_water=vector(vel_water), vel_ground=vector(vel_ground),
+            pos=vector(pos),
+            yaw=angles[0],
+            pitch=angles[1],
+            surge=rates[0],
+            yaw_rate=rates[1],
+            pitch_rate=rates[2],
+            vel_water=vector(vel_water),
+            vel_ground=vector(vel_ground),
         )
 
 
@@ -99,7 +110,8 @@ class VehicleModel:
         self.dt_over_inertia = channels(dt / m, dt / cfg.yaw_inertia_kg_m2, dt / cfg.pitch_inertia_kg_m2)
         self.restoring = restoring_moment_factor(cfg) * dt / cfg.pitch_inertia_kg_m2  # of sin(theta), in q
         self.damping = channels(
-            1.0, 1.0 + dt * cfg.yaw_damping_n_m_s / cfg.yaw_inertia_kg_m2,
+            1.0,
+            1.0 + dt * cfg.yaw_damping_n_m_s / cfg.yaw_inertia_kg_m2,
             1.0 + dt * cfg.pitch_damping_n_m_s / cfg.pitch_inertia_kg_m2,
         )
         self.drag = channels(dt * drag_factor(cfg) / m, 0.0, 0.0)  # of |u|
@@ -167,8 +179,12 @@ def auv_step(
     """
     model = VehicleModel(cfg, dt, state.pos.device, state.pos.dtype)
     pos, rates, angles, vel_water, vel_ground = auv_substep(
-        channels_first(state.pos, 1), state.packed_rates(), state.packed_angles(),
-        torch.stack((thrust, tau_yaw, tau_pitch)), channels_first(current, 1), model,
+        channels_first(state.pos, 1),
+        state.packed_rates(),
+        state.packed_angles(),
+        torch.stack((thrust, tau_yaw, tau_pitch)),
+        channels_first(current, 1),
+        model,
     )
     return AUVState.from_packed(pos, rates, angles, vel_water, vel_ground)
 

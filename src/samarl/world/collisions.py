@@ -62,10 +62,16 @@ def detect_collisions(
     if already computed.
     """
     b, n, _ = auv_pos.shape
-    live = torch.ones(b, n, dtype=auv_pos.dtype, device=auv_pos.device) if alive is None else as_float(alive, auv_pos.dtype)
+    live = (
+        torch.ones(b, n, dtype=auv_pos.dtype, device=auv_pos.device)
+        if alive is None
+        else as_float(alive, auv_pos.dtype)
+    )
     apart = (1.0 - torch.eye(n, dtype=auv_pos.dtype, device=auv_pos.device))[..., None]
     live_bl = live.t()  # [N, B]
-    pair = lt(pairwise_squared_distances(auv_pos), (2.0 * auv_radius) ** 2).mul_(live_bl[:, None] * live_bl[None] * apart)
+    pair = lt(pairwise_squared_distances(auv_pos), (2.0 * auv_radius) ** 2).mul_(
+        live_bl[:, None] * live_bl[None] * apart
+    )
     if obstacles.radius.shape[1]:
         sdf = obstacles.signed_distance(auv_pos) if obstacle_sdf is None else obstacle_sdf
         hit_obstacle = lt(sdf.amin(dim=-1), auv_radius)
@@ -133,12 +139,18 @@ def resolve_collisions(
 
     keep = 1.0 - as_float(rows(info.any), dtype)
     vel_water = rows(state.vel_water) * keep[..., None]
-    out = {"pos": pos, "surge": rows(state.surge) * keep, "vel_water": vel_water,
-           "vel_ground": rows(state.vel_ground) - rows(state.vel_water) + vel_water}
+    out = {
+        "pos": pos,
+        "surge": rows(state.surge) * keep,
+        "vel_water": vel_water,
+        "vel_ground": rows(state.vel_ground) - rows(state.vel_water) + vel_water,
+    }
     # Only these fields change: the others stay shared with `state`.
     if every:
         return dataclasses.replace(state, **out)
-    return dataclasses.replace(state, **{name: getattr(state, name).index_put((worlds,), value) for name, value in out.items()})
+    return dataclasses.replace(
+        state, **{name: getattr(state, name).index_put((worlds,), value) for name, value in out.items()}
+    )
 
 
 def _part_hulls(pos: torch.Tensor, bumped: torch.Tensor, r: float) -> torch.Tensor:
@@ -149,7 +161,13 @@ def _part_hulls(pos: torch.Tensor, bumped: torch.Tensor, r: float) -> torch.Tens
     delta = [p[c, :, :, None] - p[c, :, None, :] for c in range(3)]  # [k, N, N] from j to i
     dist = torch.hypot(torch.hypot(delta[0], delta[1]), delta[2])
     apart = 1.0 - torch.eye(n, dtype=dtype, device=pos.device)
-    push = (2.0 * r - dist).clamp_min_(0.0).mul_(0.5).add_(_PUSH_MARGIN_M).mul_(bumped[:, :, None] * bumped[:, None, :] * apart)
+    push = (
+        (2.0 * r - dist)
+        .clamp_min_(0.0)
+        .mul_(0.5)
+        .add_(_PUSH_MARGIN_M)
+        .mul_(bumped[:, :, None] * bumped[:, None, :] * apart)
+    )
     far = gt(dist, 1e-9)
     along = push * far / dist.clamp_min(1e-9)  # per metre of delta
     # Coincident hulls part along ±x by index order.

@@ -85,9 +85,7 @@ class AUVConfig(StrictModel):
     @model_validator(mode="after")
     def _speeds(self) -> "AUVConfig":
         if self.cruise_speed_m_s > self.max_speed_m_s:
-            raise ValueError(
-                f"cruise_speed_m_s={self.cruise_speed_m_s} exceeds max_speed_m_s={self.max_speed_m_s}"
-            )
+            raise ValueError(f"cruise_speed_m_s={self.cruise_speed_m_s} exceeds max_speed_m_s={self.max_speed_m_s}")
         return self
 
 
@@ -142,9 +140,7 @@ class CurrentConfig(StrictModel):
     @model_validator(mode="after")
     def _mean(self) -> "CurrentConfig":
         if self.mean_speed_m_s > self.max_speed_m_s:
-            raise ValueError(
-                f"mean_speed_m_s={self.mean_speed_m_s} exceeds max_speed_m_s={self.max_speed_m_s}"
-            )
+            raise ValueError(f"mean_speed_m_s={self.mean_speed_m_s} exceeds max_speed_m_s={self.max_speed_m_s}")
         return self
 
 

@@ -107,9 +107,7 @@ class OceanCurrent(TensorState):
         over, under = pos > half, pos < -half
         pos = torch.where(over, 2.0 * half - pos, torch.where(under, -2.0 * half - pos, pos))
         vel = torch.where(over | under, -self.vortex_vel, self.vortex_vel)
-        return dataclasses.replace(
-            self, speed=speed, direction=direction, gust=gust, vortex_pos=pos, vortex_vel=vel
-        )
+        return dataclasses.replace(self, speed=speed, direction=direction, gust=gust, vortex_pos=pos, vortex_vel=vel)
 
     def background_velocity(self) -> torch.Tensor:
         """Gauss-Markov background plus gust, before shear: `[B, 2]`."""

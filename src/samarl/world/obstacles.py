@@ -107,8 +107,14 @@ class Obstacles(TensorState):
         inactive = batch_last(torch.where(self.active, 0.0, math.inf).to(dtype))[:, None, :]
         return center, radius, cylinder, inactive
 
-    def _sdf(self, p: torch.Tensor, center: torch.Tensor, radius: torch.Tensor, cylinder: torch.Tensor,
-             inactive: torch.Tensor) -> tuple[torch.Tensor, tuple[torch.Tensor, torch.Tensor, torch.Tensor]]:
+    def _sdf(
+        self,
+        p: torch.Tensor,
+        center: torch.Tensor,
+        radius: torch.Tensor,
+        cylinder: torch.Tensor,
+        inactive: torch.Tensor,
+    ) -> tuple[torch.Tensor, tuple[torch.Tensor, torch.Tensor, torch.Tensor]]:
         """Signed distance [K, P, B] of batch-last points p [3, P, B], and the offsets dx, dy, dz."""
         dx, dy, dz = p[0] - center[0], p[1] - center[1], p[2] - center[2]  # [K, P, B]
         rho = torch.hypot(dx, dy)
@@ -182,8 +188,10 @@ class Obstacles(TensorState):
         p = batch_last(pos)  # [3, P, B]
         center = batch_last(self.center)  # [3, K, B]
         n = self._normal(
-            p[0] - torch.gather(center[0], 0, index), p[1] - torch.gather(center[1], 0, index),
-            p[2] - torch.gather(center[2], 0, index), torch.gather(batch_last(self.radius), 0, index),
+            p[0] - torch.gather(center[0], 0, index),
+            p[1] - torch.gather(center[1], 0, index),
+            p[2] - torch.gather(center[2], 0, index),
+            torch.gather(batch_last(self.radius), 0, index),
             torch.gather(batch_last(as_float(self.is_cylinder, pos.dtype)), 0, index),
         )
         towards = -lt(distance, math.inf)
@@ -232,8 +240,10 @@ class Obstacles(TensorState):
         j, k = near[:, s, w].t().nonzero(as_tuple=True)
         w, s = w[j], s[j]
         candidate = Obstacles(
-            center=self.center[w, k].unsqueeze(1), radius=self.radius[w, k].unsqueeze(1),
-            is_cylinder=self.is_cylinder[w, k].unsqueeze(1), active=torch.ones_like(w, dtype=torch.bool).unsqueeze(1),
+            center=self.center[w, k].unsqueeze(1),
+            radius=self.radius[w, k].unsqueeze(1),
+            is_cylinder=self.is_cylinder[w, k].unsqueeze(1),
+            active=torch.ones_like(w, dtype=torch.bool).unsqueeze(1),
         )
         hit = candidate.path_blocked_exact(a.expand(B, S, 3)[w, s].unsqueeze(1), b[w, s].unsqueeze(1)).squeeze(1)
         return torch.zeros(B, S, device=b.device).index_put_((w, s), hit.float(), accumulate=True) > 0

@@ -220,9 +220,7 @@ def step_targets(
         # Over (under) an obstacle, the depth goal is raised (lowered) by up to the margin.
         climb = ((weight * normal_z).sum(dim=0) * cfg.obstacle_margin_m).t()
         avoiding = torch.maximum(avoiding, weight.amax(dim=0).t())
-    steer = select(
-        gt(torch.hypot(desired_x, desired_y), 1e-6), torch.atan2(desired_y, desired_x), state.heading
-    )
+    steer = select(gt(torch.hypot(desired_x, desired_y), 1e-6), torch.atan2(desired_y, desired_x), state.heading)
     # A random-turn goal that points into a wall or obstacle is replaced by the way out, and an
     # evading target keeps its escape heading once the evasion ends.
     heading_goal = select(torch.maximum(gt(avoiding, 0.0), evading) * (1.0 - is_wp), steer, heading_goal)
@@ -251,8 +249,12 @@ def step_targets(
 
 
 def _avoid(
-    desired_x: torch.Tensor, desired_y: torch.Tensor, normal_x: torch.Tensor, normal_y: torch.Tensor,
-    weight: torch.Tensor, dim: int,
+    desired_x: torch.Tensor,
+    desired_y: torch.Tensor,
+    normal_x: torch.Tensor,
+    normal_y: torch.Tensor,
+    weight: torch.Tensor,
+    dim: int,
 ) -> tuple[torch.Tensor, torch.Tensor]:
     """Correction (x, y) of the desired direction for surfaces with unit normals (pointing into free
     water) and ramps `weight`, summed over the surfaces' axis `dim`: inside a margin the component

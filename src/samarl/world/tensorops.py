@@ -107,7 +107,7 @@ def channels_last(t: torch.Tensor, k: int = 1) -> torch.Tensor:
 def reshape_batch(t: torch.Tensor, *batch: int, k: int = 1) -> torch.Tensor:
     """`t` [..., C] (k = 1) or [..., C, C] (k = 2) with its leading dims reshaped to `batch`,
     keeping a channel-first storage channel-first (a view where `reshape` would copy)."""
-    return channels_last(channels_first(t, k).reshape(*t.shape[t.dim() - k:], *batch), k)
+    return channels_last(channels_first(t, k).reshape(*t.shape[t.dim() - k :], *batch), k)
 
 
 def reverse_dims(t: torch.Tensor) -> torch.Tensor:

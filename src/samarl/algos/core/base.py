@@ -35,7 +35,9 @@ class AlgorithmBase:
     """Worlds a training run steps together when it is not told: the count its defaults were chosen
     at (the off-policy algorithms' tuning, docs/tuning.md; the on-policy core's, docs/learning.md)."""
 
-    def __init__(self, spec: EnvSpec, config: StrictModel, *, device: torch.device | str = "cpu", seed: int = 0) -> None:
+    def __init__(
+        self, spec: EnvSpec, config: StrictModel, *, device: torch.device | str = "cpu", seed: int = 0
+    ) -> None:
         self.spec, self.config, self.device, self.seed = spec, config, usable_device(device), seed
         # Exploration noise and minibatch draws; network initialisation uses `init_seed`.
         self.generator = make_generator(derive_seed(seed, 1), self.device)
@@ -69,7 +71,9 @@ class AlgorithmBase:
 class OffPolicyAlgorithm(AlgorithmBase):
     config: OffPolicyConfig
 
-    def __init__(self, spec: EnvSpec, config: OffPolicyConfig, *, device: torch.device | str = "cpu", seed: int = 0) -> None:
+    def __init__(
+        self, spec: EnvSpec, config: OffPolicyConfig, *, device: torch.device | str = "cpu", seed: int = 0
+    ) -> None:
         super().__init__(spec, config, device=device, seed=seed)
         self.buffer = ReplayBuffer(spec, config.buffer_size, self.device)
         self.window = NStepWindow(config.n_step, config.gamma) if config.n_step > 1 else None

@@ -24,7 +24,9 @@ from torch import nn
 from samarl.algos.core.networks import MLP, EnsembleMLP, RelationalEncoder
 
 
-def _compare_ms(step_a: Callable[[], None], step_b: Callable[[], None], repeats: int, trials: int) -> tuple[float, float]:
+def _compare_ms(
+    step_a: Callable[[], None], step_b: Callable[[], None], repeats: int, trials: int
+) -> tuple[float, float]:
     """Median ms per call of a and of b; their trials alternate, so load from other processes
     falls on both alike."""
     for step in (step_a, step_b):
@@ -80,7 +82,9 @@ class _RelationalCritics(nn.Module):
         return self.head(torch.cat([z, m], dim=-1))  # [E, B, N, 1]
 
 
-def bench_relational(members: int, batch: int, n_agents: int, in_dim: int, width: int, repeats: int, trials: int) -> tuple[float, float]:
+def bench_relational(
+    members: int, batch: int, n_agents: int, in_dim: int, width: int, repeats: int, trials: int
+) -> tuple[float, float]:
     x = torch.randn(batch, n_agents, in_dim)
     mask = torch.rand(batch, n_agents, n_agents) < 0.7
     target = torch.randn(members, batch, n_agents, 1)
@@ -104,13 +108,34 @@ def main() -> None:
     print(f"torch {torch.__version__}, {args.threads} thread(s); ms per critic update, median of {args.trials} trials")
     print(f"{'case':58s} {'ensemble':>9s} {'separate':>9s} {'separate/ensemble':>18s}")
     cases = [
-        ("mlp  E=2 (MATD3 twin)  3 agents batch 64, in 63, w 64", lambda: bench_mlp(2, 64 * 3, 63, 64, 100, args.trials)),
-        ("mlp  E=2 (MATD3 twin)  3 agents batch 1024, in 63, w 64", lambda: bench_mlp(2, 1024 * 3, 63, 64, 20, args.trials)),
-        ("mlp  E=2 (MATD3 twin) 12 agents batch 256, in 300, w 128", lambda: bench_mlp(2, 256 * 12, 300, 128, 10, args.trials)),
-        ("mlp  E=4 (twin x dual) 12 agents batch 256, in 300, w 128", lambda: bench_mlp(4, 256 * 12, 300, 128, 10, args.trials)),
-        ("attn E=4 (twin x dual)  4 agents batch 64, in 64, w 64", lambda: bench_relational(4, 64, 4, 64, 64, 50, args.trials)),
-        ("attn E=4 (twin x dual) 12 agents batch 256, in 64, w 64", lambda: bench_relational(4, 256, 12, 64, 64, 10, args.trials)),
-        ("attn E=4 (twin x dual) 12 agents batch 256, in 64, w 128", lambda: bench_relational(4, 256, 12, 64, 128, 5, args.trials)),
+        (
+            "mlp  E=2 (MATD3 twin)  3 agents batch 64, in 63, w 64",
+            lambda: bench_mlp(2, 64 * 3, 63, 64, 100, args.trials),
+        ),
+        (
+            "mlp  E=2 (MATD3 twin)  3 agents batch 1024, in 63, w 64",
+            lambda: bench_mlp(2, 1024 * 3, 63, 64, 20, args.trials),
+        ),
+        (
+            "mlp  E=2 (MATD3 twin) 12 agents batch 256, in 300, w 128",
+            lambda: bench_mlp(2, 256 * 12, 300, 128, 10, args.trials),
+        ),
+        (
+            "mlp  E=4 (twin x dual) 12 agents batch 256, in 300, w 128",
+            lambda: bench_mlp(4, 256 * 12, 300, 128, 10, args.trials),
+        ),
+        (
+            "attn E=4 (twin x dual)  4 agents batch 64, in 64, w 64",
+            lambda: bench_relational(4, 64, 4, 64, 64, 50, args.trials),
+        ),
+        (
+            "attn E=4 (twin x dual) 12 agents batch 256, in 64, w 64",
+            lambda: bench_relational(4, 256, 12, 64, 64, 10, args.trials),
+        ),
+        (
+            "attn E=4 (twin x dual) 12 agents batch 256, in 64, w 128",
+            lambda: bench_relational(4, 256, 12, 64, 128, 5, args.trials),
+        ),
     ]
     for label, run in cases:
         t_ens, t_sep = run()

@@ -54,5 +54,10 @@ class OffPolicyConfig(StrictModel):
     activation: str = Field("relu", pattern="^(relu|tanh|elu|gelu|silu|leaky_relu)$")
     layer_norm: bool = False
     max_grad_norm: float | None = Field(0.5, gt=0.0, description="gradient-norm clip; None turns it off")
-    n_step: int = Field(1, ge=1, le=100, description="rewards summed before the critic's target bootstraps "
-                        "(n-step returns, uncorrected; 1 = one-step TD)")
+    n_step: int = Field(
+        1,
+        ge=1,
+        le=100,
+        description="rewards summed before the critic's target bootstraps "
+        "(n-step returns, uncorrected; 1 = one-step TD)",
+    )

@@ -103,7 +103,9 @@ class MLP(nn.Module):
         first layer's time). The parameters are the plain MLP's, so checkpoints are the same."""
         first = self.net[0]
         s = inputs.shared.shape[-1]
-        h = F.linear(inputs.own, first.weight[:, s:], first.bias) + F.linear(inputs.shared, first.weight[:, :s]).unsqueeze(-2)
+        h = F.linear(inputs.own, first.weight[:, s:], first.bias) + F.linear(
+            inputs.shared, first.weight[:, :s]
+        ).unsqueeze(-2)
         return self.net[1:](h)
 
 

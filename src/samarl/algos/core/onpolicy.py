@@ -66,8 +66,13 @@ class OnPolicyConfig(StrictModel):
     actor_lr: float = Field(3e-4, gt=0.0)
     critic_lr: float = Field(3e-4, gt=0.0)
     anneal_lr: bool = Field(True, description="learning rates fall linearly to 0 over the run (trainer progress)")
-    anneal_start: float = Field(0.0, ge=0.0, lt=1.0, description="with anneal_lr: the share of the run at the "
-                                "full rate before the linear fall to 0 begins (0: the fall spans the run)")
+    anneal_start: float = Field(
+        0.0,
+        ge=0.0,
+        lt=1.0,
+        description="with anneal_lr: the share of the run at the "
+        "full rate before the linear fall to 0 begins (0: the fall spans the run)",
+    )
     adam_eps: float = Field(1e-5, gt=0.0)
     max_grad_norm: float | None = Field(0.5, gt=0.0, description="gradient-norm clip; None turns it off")
     hidden: tuple[int, ...] = Field((128, 128), min_length=1, description="MLP widths of the actor")
@@ -76,7 +81,9 @@ class OnPolicyConfig(StrictModel):
     normalize_observations: bool = Field(True, description="running mean/std normalisation of actor and critic inputs")
     normalize_rewards: bool = Field(True, description="divide each reward channel by the std of its discounted return")
     value_normalization: bool = Field(False, description="values learned on normalised targets (MAPPO's ValueNorm)")
-    value_clip_eps: float | None = Field(None, gt=0.0, description="clipped value loss (MAPPO); None: plain squared error")
+    value_clip_eps: float | None = Field(
+        None, gt=0.0, description="clipped value loss (MAPPO); None: plain squared error"
+    )
 
 
 # ---------------------------------------------------------------------------- the policy
@@ -88,8 +95,15 @@ class GaussianActor(nn.Module):
     The mean MLP is orthogonally initialised with a last-layer gain of 0.01 (the PPO and MAPPO
     convention), so the initial policy is centred on zero with std `initial_std` in every dimension."""
 
-    def __init__(self, in_dim: int, act_dim: int, hidden: Sequence[int], activation: Activation, layer_norm: bool,
-                 initial_std: float) -> None:
+    def __init__(
+        self,
+        in_dim: int,
+        act_dim: int,
+        hidden: Sequence[int],
+        activation: Activation,
+        layer_norm: bool,
+        initial_std: float,
+    ) -> None:
         super().__init__()
         self.mean = MLP(in_dim, act_dim, hidden, activation, layer_norm, orthogonal_init=True, output_gain=0.01)
         self.log_std = nn.Parameter(torch.full((act_dim,), math.log(initial_std)))
@@ -108,9 +122,14 @@ class GaussianActor(nn.Module):
         return u, dist.log_prob(u).sum(-1)
 
 
-def clipped_surrogate(dist: torch.distributions.Normal, raw_action: torch.Tensor, old_log_prob: torch.Tensor,
-                      advantage: torch.Tensor, clip_eps: float, entropy_coef: float
-                      ) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
+def clipped_surrogate(
+    dist: torch.distributions.Normal,
+    raw_action: torch.Tensor,
+    old_log_prob: torch.Tensor,
+    advantage: torch.Tensor,
+    clip_eps: float,
+    entropy_coef: float,
+) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
     """L^CLIP = -E[ min(rho A, clip(rho, 1 - eps, 1 + eps) A) ] - c_H E[ H(pi(. | o)) ],
     rho = pi(u | o) / pi_old(u | o)   (Schulman et al. 2017, eq. 7). raw_action [M, A]; old_log_prob, advantage [M]."""
     log_ratio = dist.log_prob(raw_action).sum(-1) - old_log_prob
@@ -176,7 +195,11 @@ class Rollout:
         if self.full:
             raise RuntimeError(f"the rollout already holds its {self.length} steps; learn from it first")
         for name, value in fields.items():
-            if name not in self.data or self.data[name].shape[1:] != value.shape or self.data[name].dtype != value.dtype:
+            if (
+                name not in self.data
+                or self.data[name].shape[1:] != value.shape
+                or self.data[name].dtype != value.dtype
+            ):
                 self.data[name] = torch.empty((self.length, *value.shape), dtype=value.dtype, device=value.device)
             self.data[name][self.t] = value
         self.t += 1
@@ -202,7 +225,9 @@ class Rollout:
             self.data[name] = torch.empty((self.length, *value.shape[1:]), dtype=value.dtype, device=device)
             self.data[name][: state["t"]] = value.to(device)
         self.t = state["t"]
-        self.ended = [(t, ids.to(device), o.to(device), s.to(device), g.to(device)) for t, ids, o, s, g in state["ended"]]
+        self.ended = [
+            (t, ids.to(device), o.to(device), s.to(device), g.to(device)) for t, ids, o, s, g in state["ended"]
+        ]
         last = state.get("last")
         # What the bootstrap reads of the state after the last stored step (a StepResult while collecting).
         self.last = None if last is None else types.SimpleNamespace(**{k: v.to(device) for k, v in last.items()})
@@ -220,11 +245,21 @@ class OnPolicyAlgorithm(AlgorithmBase, abc.ABC):
 
     channels: ClassVar[tuple[str, ...]] = ("total",)
     default_num_envs: ClassVar[int] = 256  # learned faster than 1024 at equal steps and wall time (docs/learning.md)
-    checkpointed = ("actor", "critic", "actor_optim", "critic_optim", "obs_norm", "state_norm", "return_scale",
-                    "value_norm")
+    checkpointed = (
+        "actor",
+        "critic",
+        "actor_optim",
+        "critic_optim",
+        "obs_norm",
+        "state_norm",
+        "return_scale",
+        "value_norm",
+    )
     config: OnPolicyConfig
 
-    def __init__(self, spec: EnvSpec, config: OnPolicyConfig, *, device: torch.device | str = "cpu", seed: int = 0) -> None:
+    def __init__(
+        self, spec: EnvSpec, config: OnPolicyConfig, *, device: torch.device | str = "cpu", seed: int = 0
+    ) -> None:
         super().__init__(spec, config, device=device, seed=seed)
         n, o = spec.n_agents, spec.obs_dim
         self.obs_norm = RunningMeanStd(o).to(self.device)
@@ -237,8 +272,14 @@ class OnPolicyAlgorithm(AlgorithmBase, abc.ABC):
 
     def build_actor(self) -> GaussianActor:
         c = self.config
-        return GaussianActor(self.spec.obs_dim + self.spec.n_agents, self.spec.act_dim, c.hidden, c.activation, False,
-                             c.initial_action_std).to(self.device)
+        return GaussianActor(
+            self.spec.obs_dim + self.spec.n_agents,
+            self.spec.act_dim,
+            c.hidden,
+            c.activation,
+            False,
+            c.initial_action_std,
+        ).to(self.device)
 
     def build_optimizers(self) -> None:
         c = self.config
@@ -267,12 +308,15 @@ class OnPolicyAlgorithm(AlgorithmBase, abc.ABC):
         return AgentInputs(state, append_agent_id(obs))
 
     @abc.abstractmethod
-    def critic_forward(self, x: AgentInputs, topology: torch.Tensor | None) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
+    def critic_forward(
+        self, x: AgentInputs, topology: torch.Tensor | None
+    ) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
         """Values per channel [*, N, C] of the critic inputs x (rows [*, N, D]), and whatever else the
         critic computed on the way (scene logits) for `fuse_advantages` / `critic_loss`."""
 
-    def critic_values(self, obs: torch.Tensor, state: torch.Tensor, topology: torch.Tensor | None
-                      ) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
+    def critic_values(
+        self, obs: torch.Tensor, state: torch.Tensor, topology: torch.Tensor | None
+    ) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
         """`critic_forward` of normalised (obs [*, N, O], state [*, S])."""
         return self.critic_forward(self.critic_input(obs, state), topology)
 
@@ -284,8 +328,9 @@ class OnPolicyAlgorithm(AlgorithmBase, abc.ABC):
         """[M, C] -> [M]: the one advantage the actor follows."""
         return advantages[:, 0]
 
-    def critic_loss(self, values: torch.Tensor, batch: dict[str, torch.Tensor], extras: dict[str, torch.Tensor]
-                    ) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
+    def critic_loss(
+        self, values: torch.Tensor, batch: dict[str, torch.Tensor], extras: dict[str, torch.Tensor]
+    ) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
         """The value error summed over channels (`value_error`); values [M, C], batch["target"] and
         batch["old_value"] [M, C]. A subclass adds its own terms."""
         return self.value_error(values, batch["old_value"], batch["target"]), {}
@@ -322,7 +367,8 @@ class OnPolicyAlgorithm(AlgorithmBase, abc.ABC):
         if self._behaviour is None or not torch.equal(actions.to(self.device), self._behaviour[1].clamp(-1.0, 1.0)):
             raise ValueError(
                 f"{self.name} learns on-policy: record() takes the actions of the act(deterministic=False) call "
-                "just before it (train with warmup_steps=0)")
+                "just before it (train with warmup_steps=0)"
+            )
         x, u, log_prob = self._behaviour
         self._behaviour = None
         if self.config.normalize_observations:
@@ -332,17 +378,30 @@ class OnPolicyAlgorithm(AlgorithmBase, abc.ABC):
         if self.config.normalize_rewards:
             reward = self.return_scale(reward, done)
         self.rollout.add(
-            actor_input=x, raw_action=u, log_prob=log_prob, reward=reward,
-            obs=before.obs.to(self.device), state=before.state.to(self.device), topology=before.topology.to(self.device),
-            scene=before.scene.to(self.device), terminated=after.terminated.to(self.device),
+            actor_input=x,
+            raw_action=u,
+            log_prob=log_prob,
+            reward=reward,
+            obs=before.obs.to(self.device),
+            state=before.state.to(self.device),
+            topology=before.topology.to(self.device),
+            scene=before.scene.to(self.device),
+            terminated=after.terminated.to(self.device),
             truncated=after.truncated.to(self.device),
         )
         if bool(done.any()):
             ids = torch.nonzero(done).squeeze(-1)
             final_obs = after.final_obs if after.final_obs is not None else after.obs
             final_state = after.final_state if after.final_state is not None else after.state
-            self.rollout.ended.append((self.rollout.t - 1, ids, final_obs[ids].to(self.device),
-                                       final_state[ids].to(self.device), after.topology[ids].to(self.device)))
+            self.rollout.ended.append(
+                (
+                    self.rollout.t - 1,
+                    ids,
+                    final_obs[ids].to(self.device),
+                    final_state[ids].to(self.device),
+                    after.topology[ids].to(self.device),
+                )
+            )
         self.rollout.last = after
 
     def ready(self) -> bool:
@@ -378,8 +437,15 @@ class OnPolicyAlgorithm(AlgorithmBase, abc.ABC):
         for t, ids, final_obs, final_state, final_topology in self.rollout.ended:
             v, _ = self.critic_values(*self.critic_state(final_obs, final_state), final_topology)
             next_values[t, ids] = v
-        advantages, returns = gae(d["reward"], self.denormalized(values[:-1]), self.denormalized(next_values),
-                                  d["terminated"], d["truncated"], c.gamma, c.gae_lambda)
+        advantages, returns = gae(
+            d["reward"],
+            self.denormalized(values[:-1]),
+            self.denormalized(next_values),
+            d["terminated"],
+            d["truncated"],
+            c.gamma,
+            c.gae_lambda,
+        )
         return advantages, returns, values[:-1], {k: v[:-1] for k, v in extras.items()}
 
     def update(self) -> dict[str, float]:
@@ -396,9 +462,13 @@ class OnPolicyAlgorithm(AlgorithmBase, abc.ABC):
         adv = (adv - adv.mean()) / (adv.std() + 1e-8)
         T, B, N = d["log_prob"].shape
         flat = {
-            "actor_input": d["actor_input"].flatten(0, 2), "raw_action": d["raw_action"].flatten(0, 2),
-            "log_prob": d["log_prob"].flatten(), "advantage": adv, "target": targets.reshape(-1, C),
-            "old_value": old_values.reshape(-1, C), "scene": d["scene"].flatten(),
+            "actor_input": d["actor_input"].flatten(0, 2),
+            "raw_action": d["raw_action"].flatten(0, 2),
+            "log_prob": d["log_prob"].flatten(),
+            "advantage": adv,
+            "target": targets.reshape(-1, C),
+            "old_value": old_values.reshape(-1, C),
+            "scene": d["scene"].flatten(),
         }
         # The critic reads whole worlds (its relational form attends over the agents of one world),
         # so its minibatches are sets of (t, b) with all N agents.
@@ -412,17 +482,28 @@ class OnPolicyAlgorithm(AlgorithmBase, abc.ABC):
             for rows in order.chunk(c.num_minibatches):
                 idx = (rows[:, None] * N + torch.arange(N, device=self.device)).flatten()  # the rows' agents
                 dist = self.actor.distribution(flat["actor_input"][idx])
-                actor_loss, stats = clipped_surrogate(dist, flat["raw_action"][idx], flat["log_prob"][idx],
-                                                      flat["advantage"][idx], c.clip_eps, c.entropy_coef)
+                actor_loss, stats = clipped_surrogate(
+                    dist,
+                    flat["raw_action"][idx],
+                    flat["log_prob"][idx],
+                    flat["advantage"][idx],
+                    c.clip_eps,
+                    c.entropy_coef,
+                )
                 actor_grad = optimizer_step(self.actor_optim, actor_loss, self.actor.parameters(), c.max_grad_norm)
                 values, batch_extras = self.critic_forward(critic_x[rows], topology[rows])
                 batch = {k: flat[k][idx] for k in ("target", "old_value", "scene")}
                 critic_loss, critic_stats = self.critic_loss(
-                    values.reshape(-1, C), batch, {k: v.flatten(0, 1) for k, v in batch_extras.items()})
+                    values.reshape(-1, C), batch, {k: v.flatten(0, 1) for k, v in batch_extras.items()}
+                )
                 critic_grad = optimizer_step(self.critic_optim, critic_loss, self.critic.parameters(), c.max_grad_norm)
-                for key, value in {"actor_loss": actor_loss.item(), "value_loss": critic_loss.item(),
-                                   "actor_grad_norm": actor_grad, "critic_grad_norm": critic_grad,
-                                   **{k: v.item() for k, v in {**stats, **critic_stats}.items()}}.items():
+                for key, value in {
+                    "actor_loss": actor_loss.item(),
+                    "value_loss": critic_loss.item(),
+                    "actor_grad_norm": actor_grad,
+                    "critic_grad_norm": critic_grad,
+                    **{k: v.item() for k, v in {**stats, **critic_stats}.items()},
+                }.items():
                     sums[key] = sums.get(key, 0.0) + value
                 count += 1
         self.rollout.clear()

@@ -71,8 +71,12 @@ class TransitionBatch:
     index: torch.Tensor  # [b] long, the buffer rows drawn
 
 
-SHARED_NEXT = (("next_obs", "obs"), ("next_state", "state"), ("next_topology", "topology"),
-               ("next_reception", "reception"))
+SHARED_NEXT = (
+    ("next_obs", "obs"),
+    ("next_state", "state"),
+    ("next_topology", "topology"),
+    ("next_reception", "reception"),
+)
 """The next_* fields a checkpoint may rebuild from the same field of a later row."""
 
 
@@ -255,7 +259,9 @@ class ReplayBuffer:
             return torch.randint(0, self.size, (batch_size,), generator=generator, device=self.device)
         if weights.shape != (self.size,):
             raise ValueError(f"weights must have shape ({self.size},), got {tuple(weights.shape)}")
-        return torch.multinomial(weights.to(self.device, torch.float32), batch_size, replacement=True, generator=generator)
+        return torch.multinomial(
+            weights.to(self.device, torch.float32), batch_size, replacement=True, generator=generator
+        )
 
     def gather(self, index: torch.Tensor) -> TransitionBatch:
         """The rows `index` [b] as a batch."""
@@ -306,7 +312,9 @@ class ReplayBuffer:
 
     def state_dict(self) -> dict[str, Any]:
         """The filled rows (next_* where they are not the next row's), plus the pointers."""
-        storage = {name: _narrow(t[: self.size]).cpu() for name, t in self.storage.items()}  # views: see checkpoint.save
+        storage = {
+            name: _narrow(t[: self.size]).cpu() for name, t in self.storage.items()
+        }  # views: see checkpoint.save
         out = {"capacity": self.capacity, "ptr": self.ptr, "size": self.size, "storage": storage}
         stride = self._matching_stride()
         if stride is not None:
@@ -331,7 +339,9 @@ class ReplayBuffer:
                 continue
             saved = state["storage"][name].to(self.device, t.dtype)
             if tuple(saved.shape[1:]) != tuple(t.shape[1:]):
-                raise ValueError(f"replay field {name}: checkpoint rows {tuple(saved.shape[1:])}, buffer {tuple(t.shape[1:])}")
+                raise ValueError(
+                    f"replay field {name}: checkpoint rows {tuple(saved.shape[1:])}, buffer {tuple(t.shape[1:])}"
+                )
             t.zero_()
             if derived is not None and name in dict(SHARED_NEXT):
                 t[: self.size][~derived] = saved

@@ -59,8 +59,11 @@ class SyntheticEnv:
         b, n = self.num_envs, self.spec.n_agents
         self.t.zero_()
         zeros, no = torch.zeros(b, n), torch.zeros(b, dtype=torch.bool)
-        return self._to_device(StepResult(reward=zeros, reward_scene=zeros, reward_general=zeros,
-                                          terminated=no, truncated=no, **self._observe()))
+        return self._to_device(
+            StepResult(
+                reward=zeros, reward_scene=zeros, reward_general=zeros, terminated=no, truncated=no, **self._observe()
+            )
+        )
 
     def step(self, actions: torch.Tensor) -> StepResult:
         b, n = self.num_envs, self.spec.n_agents
@@ -74,20 +77,22 @@ class SyntheticEnv:
         done = terminated | truncated
         fresh = self._observe()
         self.t[done] = 0
-        return self._to_device(StepResult(
-            obs=torch.where(done[:, None, None], fresh["obs"], final["obs"]),
-            state=torch.where(done[:, None], fresh["state"], final["state"]),
-            reward=reward_scene + reward_general,
-            reward_scene=reward_scene,
-            reward_general=reward_general,
-            scene=torch.where(done[:, None], fresh["scene"], final["scene"]),
-            terminated=terminated,
-            truncated=truncated,
-            topology=torch.where(done[:, None, None], fresh["topology"], final["topology"]),
-            reception=torch.where(done[:, None], fresh["reception"], final["reception"]),
-            final_obs=final["obs"],
-            final_state=final["state"],
-        ))
+        return self._to_device(
+            StepResult(
+                obs=torch.where(done[:, None, None], fresh["obs"], final["obs"]),
+                state=torch.where(done[:, None], fresh["state"], final["state"]),
+                reward=reward_scene + reward_general,
+                reward_scene=reward_scene,
+                reward_general=reward_general,
+                scene=torch.where(done[:, None], fresh["scene"], final["scene"]),
+                terminated=terminated,
+                truncated=truncated,
+                topology=torch.where(done[:, None, None], fresh["topology"], final["topology"]),
+                reception=torch.where(done[:, None], fresh["reception"], final["reception"]),
+                final_obs=final["obs"],
+                final_state=final["state"],
+            )
+        )
 
     def state_dict(self) -> dict[str, Any]:
         return {"generator": self.generator.get_state(), "t": self.t.clone()}

@@ -210,7 +210,9 @@ class Trainer:
     @property
     def writer(self) -> SummaryWriter:
         if self._writer is None:
-            self._writer = SummaryWriter(str(self.run_dir / "tb"), purge_step=self.env_steps + 1 if self.env_steps else None)
+            self._writer = SummaryWriter(
+                str(self.run_dir / "tb"), purge_step=self.env_steps + 1 if self.env_steps else None
+            )
         return self._writer
 
     def _append_jsonl(self, name: str, records: list[Mapping[str, Any]]) -> None:
@@ -224,11 +226,15 @@ class Trainer:
             return
         first = self.episodes + 1
         self.episodes += len(records)
-        self._append_jsonl("episodes.jsonl", [{"env_step": self.env_steps, "episode": first + k, **record}
-                                              for k, record in enumerate(records)])
+        self._append_jsonl(
+            "episodes.jsonl",
+            [{"env_step": self.env_steps, "episode": first + k, **record} for k, record in enumerate(records)],
+        )
         for key in records[0]:
             if key.startswith("return") or key == "length":
-                self.writer.add_scalar(f"train/episode_{key}", float(np.mean([r[key] for r in records])), self.env_steps)
+                self.writer.add_scalar(
+                    f"train/episode_{key}", float(np.mean([r[key] for r in records])), self.env_steps
+                )
 
     def _log_updates(self) -> None:
         if self._update_count:
@@ -303,9 +309,16 @@ class Trainer:
         self._progress_written = now
         sitting_s = now - self._wall_start if self._wall_start is not None else 0.0
         rate = (self.env_steps - self._sitting_steps) / sitting_s if sitting_s > 0 else None
-        latest = {k: self.last_eval[k] for k in ("env_step", "wall_s", "accuracy_mean", "return_mean") if k in self.last_eval}
-        payload = {"env_steps": self.env_steps, "total_env_steps": self.config.total_env_steps,
-                   "wall_s": round(self.wall_seconds(), 2), "env_steps_per_s": rate, "last_eval": latest}
+        latest = {
+            k: self.last_eval[k] for k in ("env_step", "wall_s", "accuracy_mean", "return_mean") if k in self.last_eval
+        }
+        payload = {
+            "env_steps": self.env_steps,
+            "total_env_steps": self.config.total_env_steps,
+            "wall_s": round(self.wall_seconds(), 2),
+            "env_steps_per_s": rate,
+            "last_eval": latest,
+        }
         tmp = self.run_dir / "progress.json.tmp"
         tmp.write_text(json.dumps(payload))
         os.replace(tmp, self.run_dir / "progress.json")
@@ -331,7 +344,9 @@ class Trainer:
         if self.current is None:
             self.current = self.env.reset(seed=derive_seed(cfg.seed, 3))
             self.algo.restart_episodes()
-        bar = tqdm(total=cfg.total_env_steps, initial=self.env_steps, unit="step", disable=not cfg.progress, dynamic_ncols=True)
+        bar = tqdm(
+            total=cfg.total_env_steps, initial=self.env_steps, unit="step", disable=not cfg.progress, dynamic_ncols=True
+        )
         start_steps, start_time = self.env_steps, time.perf_counter()
         self._wall_start, self._sitting_steps = start_time, self.env_steps
         iteration = 0
@@ -349,7 +364,9 @@ class Trainer:
         self.save_checkpoint()
         self._write_progress()
         self.wall_s, self._wall_start = self.wall_seconds(), None
-        self.writer.add_scalar("time/env_steps_per_s", (self.env_steps - start_steps) / max(elapsed, 1e-9), self.env_steps)
+        self.writer.add_scalar(
+            "time/env_steps_per_s", (self.env_steps - start_steps) / max(elapsed, 1e-9), self.env_steps
+        )
         self.writer.flush()
         return {
             "env_steps": self.env_steps,
@@ -385,9 +402,9 @@ class Trainer:
             "last_eval": self.last_eval,
             "algo": self.algo.state_dict(),
             "env": self.env.state_dict() if hasattr(self.env, "state_dict") else None,
-            "current": None if self.current is None else {
-                f.name: getattr(self.current, f.name) for f in dataclasses.fields(self.current)
-            },
+            "current": None
+            if self.current is None
+            else {f.name: getattr(self.current, f.name) for f in dataclasses.fields(self.current)},
             "tracker": self.tracker.state_dict(),
             "rng": {"trainer": self.generator.get_state(), "global": global_rng_state()},
         }
@@ -412,20 +429,31 @@ class Trainer:
         if payload.get("format") != CHECKPOINT_FORMAT:
             raise checkpoint.CheckpointError(
                 f"{path} has checkpoint format {payload.get('format')!r}, this version reads {CHECKPOINT_FORMAT!r}: "
-                "train the run again with this version")
+                "train the run again with this version"
+            )
         cfg_data = dict(payload["trainer_config"], run_dir=str(run_dir))
         if total_env_steps is not None:
             cfg_data["total_env_steps"] = total_env_steps
         config = TrainerConfig.model_validate(cfg_data)
-        metadata = {k: v for k, v in json.loads((run_dir / "run.json").read_text()).items()
-                    if k not in ("trainer", "algorithm", "algorithm_config", "env_spec")}
+        metadata = {
+            k: v
+            for k, v in json.loads((run_dir / "run.json").read_text()).items()
+            if k not in ("trainer", "algorithm", "algorithm_config", "env_spec")
+        }
         trainer = cls(config, algo, env, evaluate, metadata)
         counters = payload["counters"]
-        trainer.env_steps, trainer.updates, trainer.episodes = counters["env_steps"], counters["updates"], counters["episodes"]
+        trainer.env_steps, trainer.updates, trainer.episodes = (
+            counters["env_steps"],
+            counters["updates"],
+            counters["episodes"],
+        )
         trainer.update_credit = counters["update_credit"]
         trainer.wall_s = counters.get("wall_s", 0.0)  # absent from checkpoints written before it was kept
         trainer.next_eval, trainer.next_checkpoint, trainer.next_log = (
-            counters["next_eval"], counters["next_checkpoint"], counters["next_log"])
+            counters["next_eval"],
+            counters["next_checkpoint"],
+            counters["next_log"],
+        )
         trainer._update_sums, trainer._update_count = payload["update_sums"]
         trainer.last_eval = payload["last_eval"]
         algo.load_state_dict(payload["algo"])
@@ -434,7 +462,9 @@ class Trainer:
         if payload["env"] is not None and hasattr(env, "load_state_dict"):
             env.load_state_dict(payload["env"])
             current = payload["current"]
-            trainer.current = StepResult(**{k: (v.to(env.device) if isinstance(v, torch.Tensor) else v) for k, v in current.items()})
+            trainer.current = StepResult(
+                **{k: (v.to(env.device) if isinstance(v, torch.Tensor) else v) for k, v in current.items()}
+            )
         else:
             # No environment state: start fresh episodes (the continuation is then not exact).
             trainer.current = env.reset(seed=derive_seed(config.seed, 4, trainer.env_steps))
