@@ -8,26 +8,16 @@ factor (x + 1), it detects every odd number of bit errors, and every error burst
 
 from __future__ import annotations
 
+import binascii
+
 CRC16_POLY = 0x1021
 CRC16_INIT = 0xFFFF
 
 
-def _table() -> tuple[int, ...]:
-    table = []
-    for byte in range(256):
-        crc = byte << 8
-        for _ in range(8):
-            crc = ((crc << 1) ^ CRC16_POLY) if crc & 0x8000 else (crc << 1)
-        table.append(crc & 0xFFFF)
-    return tuple(table)
-
-
-_TABLE = _table()
-
-
 def crc16_ccitt_false(data: bytes) -> int:
-    """CRC-16/CCITT-FALSE of `data`, MSB first, as a 16-bit integer."""
-    crc = CRC16_INIT
-    for byte in data:
-        crc = ((crc << 8) & 0xFFFF) ^ _TABLE[((crc >> 8) ^ byte) & 0xFF]
-    return crc
+    """CRC-16/CCITT-FALSE of `data`, MSB first, as a 16-bit integer.
+
+    `binascii.crc_hqx` is this CRC (polynomial 0x1021, MSB first, no reflection, no final XOR)
+    with the initial value given; the standard library's C loop, so no table of our own.
+    tests/comms/test_crc.py checks it against a bit-by-bit implementation and the catalogue."""
+    return binascii.crc_hqx(data, CRC16_INIT)
