@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import binascii
 
-CRC16_POLY = 0x1021
 CRC16_INIT = 0xFFFF
 
 
