@@ -204,7 +204,7 @@ def cmd_eval(args: argparse.Namespace) -> int:
     if args.episodes < final_eval.DEFAULT_EPISODES:
         print(
             f"samarl eval: {args.episodes} episodes; the headline metric asks for at least "
-            f"{final_eval.DEFAULT_EPISODES} (SPEC §10)",
+            f"{final_eval.DEFAULT_EPISODES} (docs/environment.md: Metrics)",
             file=sys.stderr,
         )
     options = {"episodes": args.episodes, "trajectories": not args.no_trajectories, "device": args.device}
@@ -324,7 +324,7 @@ def _add_pipeline_commands(sub: "argparse._SubParsersAction[argparse.ArgumentPar
     p.set_defaults(func=cmd_export)
     p = sub.add_parser("eval", help="final evaluation of a run (eval_final.json, trajectories.npz), or of a baseline")
     p.add_argument("run", metavar="RUN", nargs="?", help="run directory (from samarl train or samarl sweep)")
-    p.add_argument("--episodes", type=_count, default=20, help="evaluation episodes (default 20, SPEC §10's minimum)")
+    p.add_argument("--episodes", type=_count, default=20, help="evaluation episodes (default 20, the metric's minimum)")
     p.add_argument("--seed", type=int, help="evaluation seed (default 2000000 + the run's training seed)")
     p.add_argument("--no-trajectories", action="store_true", help="do not write trajectories.npz")
     p.add_argument(

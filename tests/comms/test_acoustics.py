@@ -1,4 +1,4 @@
-"""Sound speed and ambient noise against their published forms and the budget of SPEC §5."""
+"""Sound speed and ambient noise against their published forms and the budget of docs/communication.md."""
 
 from __future__ import annotations
 
@@ -21,13 +21,13 @@ def test_sound_speed_rises_with_temperature_and_depth():
 
 
 def test_wind_noise_at_25_khz_matches_the_spec_budget():
-    # SPEC §5: about 35 dB re uPa^2/Hz at 3 m/s, about 48 at 12 m/s.
+    # docs/communication.md: about 35 dB re uPa^2/Hz at 3 m/s, about 48 at 12 m/s.
     assert float(ac.wind_noise_psd_db(25.0, 3.0)) == pytest.approx(35.0, abs=0.5)
     assert float(ac.wind_noise_psd_db(25.0, 12.0)) == pytest.approx(48.0, abs=0.5)
 
 
 def test_band_noise_matches_the_spec_budget():
-    # SPEC §5: over 5 kHz at 25 kHz, NL ~ 72 dB calm (w = 3) and ~ 85 dB interfered (w = 12, s = 0.8).
+    # docs/communication.md: over 5 kHz at 25 kHz, NL ~ 72 dB calm (w = 3) and ~ 85 dB interfered (w = 12, s = 0.8).
     assert ac.band_noise_level_db(22.5, 27.5, 0.5, 3.0) == pytest.approx(72.0, abs=0.5)
     assert ac.band_noise_level_db(22.5, 27.5, 0.8, 12.0) == pytest.approx(85.0, abs=0.5)
 

@@ -242,7 +242,7 @@ def test_docs_name_every_field_of_spec_section_5():
         assert re.search(rf"`{name}`", text), name
 
 
-# SPEC §5's beacon fields and where the codec carries them (docs/communication.md, "Beacons").
+# docs/communication.md's beacon fields and where the codec carries them (docs/communication.md, "Beacons").
 SPEC_FIELDS = {
     "Mission_type": (bc.BeaconType.GLO_REQUEST, "mission_type"),
     "Glo_con": (bc.BeaconType.GLO_REQUEST, "glo_con."),

@@ -1,4 +1,4 @@
-"""The acoustic channel: delay, link budget, loss mechanisms and the calibration of SPEC §5."""
+"""The acoustic channel: delay, link budget, loss mechanisms and the calibration of docs/communication.md."""
 
 from __future__ import annotations
 
@@ -41,7 +41,7 @@ def test_mackenzie_sound_speed_is_used_by_default():
 
 
 def test_transmission_loss_at_300_m_matches_the_spec_budget():
-    # SPEC §5: TL(300 m) ~ 39 dB with k = 1.5 and Thorp at 25 kHz.
+    # docs/communication.md: TL(300 m) ~ 39 dB with k = 1.5 and Thorp at 25 kHz.
     assert ch.transmission_loss_db(torch.tensor(300.0), CALM).item() == pytest.approx(39.0, abs=0.2)
 
 

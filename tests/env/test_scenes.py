@@ -1,4 +1,4 @@
-"""Scene labels of SPEC §7 follow their priority order."""
+"""Scene labels of docs/environment.md: Scenes follow their priority order."""
 
 import torch
 

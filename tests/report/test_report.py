@@ -84,10 +84,7 @@ def test_accuracy_table_has_a_row_per_algorithm_and_preset_with_the_mean_over_se
 
 
 def test_other_metrics_table_holds_the_mean_over_seeds_of_each_metric(sweep_dir, report_dir):
-    rows = {
-        (r["scenario"], r["policy"]): r
-        for r in _table((report_dir / "results.md").read_text(), "Other metrics (SPEC §10)")
-    }
+    rows = {(r["scenario"], r["policy"]): r for r in _table((report_dir / "results.md").read_text(), "Other metrics")}
     for algo in ALGORITHMS:
         for preset in PRESETS:
             for metric, column, decimals in rep.METRICS[1:]:

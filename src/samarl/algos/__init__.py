@@ -1,1 +1,1 @@
-"""Decision layer: SA-MARL and the baselines on one shared core (SPEC §8, §9)."""
+"""Decision layer: SA-MARL and the baselines on one shared core (docs/sa-marl.md, docs/baselines.md)."""

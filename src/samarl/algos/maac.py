@@ -25,7 +25,7 @@ Adaptations, each for a reason (docs/baselines.md):
 - **Own gradient only.** As in the paper, agent i's update differentiates Q_i through a_i alone;
   the other agents' sampled actions enter as constants (the attention reads their keys and
   values from a detached copy: `RelationalEncoder`'s `context`).
-- **Topology.** Agent i attends only to the agents it hears (`topology[b, i, j]`, SPEC §5), never
+- **Topology.** Agent i attends only to the agents it hears (`topology[b, i, j]`, docs/communication.md), never
   to itself; with nobody heard x_i = 0. On a fully connected task this is the paper's critic.
 - **Parameter sharing.** One encoder g, one value head f and one actor for all agents, each with
   the one-hot of i appended to its input (the paper shares the attention and keeps per-agent

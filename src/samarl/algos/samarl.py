@@ -6,7 +6,7 @@ comparison: on the tracking task it does not learn to track (docs/sa-marl-offpol
 
 Tian, Wang, Lin, Han, Zhu, Liu, Zhu. "Multi-AUV Ad-hoc Networks-Based Multi-Target Tracking Based
 on Scene-Adaptive Embodied Intelligence", section "Proposed Scene-Adaptive MARL Algorithm"
-(SPEC §8). The paper gives the four steps and the fusion equation, no formulas for the losses;
+(docs/sa-marl.md). The paper gives the four steps and the fusion equation, no formulas for the losses;
 they are written out below from TD3 / SAC, each choice stated. Centralised training at
 the cluster head, decentralised execution on every AUV. The critic side runs four steps, each one
 method below, in the paper's order:
@@ -14,7 +14,7 @@ method below, in the paper's order:
 1. State representation (`DualPathCritic.represent`): an MLP maps agent i's critic input to a
    latent z_i.
 2. Scene identification (`DualPathCritic.identify_scene`, `SAMARL.scene_weights`): a head on z_i
-   gives softmax weights (a_0, ..., a_3) over the scenes of SPEC §7; the dominant scene is the
+   gives softmax weights (a_0, ..., a_3) over the scenes of docs/environment.md: Scenes; the dominant scene is the
    argmax. An auxiliary cross-entropy against the environment's labels trains it
    (`SAMARL.scene_identification_loss`).
 3. Dual-path critics (`DualPathCritic.values`, `read_paths`): a scene critic with one output head
@@ -32,7 +32,7 @@ delayed actor), `update_rule`.
 
 Choices (docs/sa-marl-offpolicy.md gives the reasons and the measurements):
 - Critic input of agent i: [o_i, e_i, x] (its local observation, its one-hot id, the global
-  state x of SPEC §3); its action a_i joins after the encoder, so the scene is identified from the
+  state x, docs/environment.md); its action a_i joins after the encoder, so the scene is identified from the
   state alone. Other agents' (z_j, a_j) reach agent i's values only through the attention.
 - The scene head used in the TD update is the *predicted* dominant scene (the online head at s,
   the target head at s'), the same head the actor reads; the labels only train the identification.

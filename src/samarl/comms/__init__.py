@@ -1,1 +1,1 @@
-"""Communication and control: network interface, beacons, acoustic channel, roles, task allocation (SPEC §5)."""
+"""Communication and control: network interface, beacons, acoustic channel, roles, task allocation (docs/communication.md)."""

@@ -1,4 +1,4 @@
-"""The paper's beacon network over the acoustic channel (SPEC §5), batched over [B, N].
+"""The paper's beacon network over the acoustic channel (docs/communication.md), batched over [B, N].
 
 Nodes: the N AUVs and the USV-GC (node N, at `network.usv_position_m`). Every cluster has its
 own frequency band (FDMA: the modem band and bit rate split into C equal shares, all evaluated at

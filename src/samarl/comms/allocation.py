@@ -1,4 +1,4 @@
-"""Regional task allocation at the cluster head (SPEC §5): balanced assignment of AUVs to targets.
+"""Regional task allocation at the cluster head (docs/communication.md): balanced assignment of AUVs to targets.
 
 Each target j of a cluster with n AUVs and m targets gets floor(n/m) or ceil(n/m) AUVs. The
 assignment minimises the summed estimated distance: the Hungarian method

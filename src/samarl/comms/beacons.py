@@ -1,4 +1,4 @@
-"""The four beacons of the paper (SPEC §5), bit-exact: field specs, encode, decode, bit counts.
+"""The four beacons of the paper (docs/communication.md), bit-exact: field specs, encode, decode, bit counts.
 
 Frame on the air: ``header | payload | zero padding to a byte boundary | CRC-16``, every field an
 unsigned big-endian bit string, most significant bit first. The tables below (``Field`` objects in
@@ -60,7 +60,7 @@ class MissionType(enum.IntEnum):
 
 
 class TaskPhase(enum.IntEnum):
-    """Phase of one task in `Exe_progress`, in the words of the scenes of SPEC §7."""
+    """Phase of one task in `Exe_progress`, in the words of the scenes of docs/environment.md: Scenes."""
 
     SEARCH = 0
     TRACK = 1

@@ -1,4 +1,4 @@
-"""Physical acoustic channel per packet and directed link, batched over any leading axes (SPEC §5).
+"""Physical acoustic channel per packet and directed link, batched over any leading axes (docs/communication.md).
 
 Link budget (Urick 1983; Stojanovic 2007): SNR = SL - TL(d) - NL, Eb/N0 = SNR * B / R, bit errors
 from the modulation, packet error 1 - (1 - BER)^bits. Multipath fading scales the received power of

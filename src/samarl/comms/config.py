@@ -10,7 +10,7 @@ from samarl.configbase import StrictModel
 
 
 class ChannelConfig(StrictModel):
-    """Acoustic link of SPEC §5; defaults are the calm sea, docs/communication.md gives the link budget.
+    """The acoustic link; defaults are the calm sea, docs/communication.md gives the link budget.
 
     Interfered water (presets/interfered.toml) raises wind and shipping, makes noise bursts more
     frequent and lowers the Rician K factor (a rough surface scatters the surface path).
@@ -75,7 +75,7 @@ class ChannelConfig(StrictModel):
 
 
 class ScheduleConfig(StrictModel):
-    """Beacon cycle (SPEC §5): Glo_Request, Loc_Request, Loc_Reply slots, Glo_Reply.
+    """Beacon cycle (docs/communication.md): Glo_Request, Loc_Request, Loc_Reply slots, Glo_Reply.
 
     The acoustic network gives every cluster its own frequency band (FDMA: the modem band split
     into equal sub-bands, each with the same share of the bit rate), so a cluster's TDMA cycle
@@ -95,7 +95,7 @@ class ScheduleConfig(StrictModel):
 
 
 class RoleConfig(StrictModel):
-    """LC-AUV election and re-election (SPEC §5)."""
+    """LC-AUV election and re-election (docs/communication.md)."""
 
     election_threshold: float = Field(
         0.9,

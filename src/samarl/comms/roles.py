@@ -1,4 +1,4 @@
-"""Roles of the beacon network (SPEC §5): one USV-GC, one LC-AUV (cluster head) per cluster, followers.
+"""Roles of the beacon network (docs/communication.md): one USV-GC, one LC-AUV (cluster head) per cluster, followers.
 
 Clusters are the contiguous blocks of `samarl.comms.network.cluster_of_agents` (one cluster up
 to `max_cluster_size` AUVs, else ceil(N / size)). Inside a cluster the LC-AUV is the member with

@@ -1,4 +1,4 @@
-"""Medium access for the beacons: the TDMA beacon cycle of SPEC §5 and the ALOHA alternative.
+"""Medium access for the beacons: the TDMA beacon cycle of docs/communication.md and the ALOHA alternative.
 
 TDMA: one cycle (default 4 s) is ``Glo_Request`` to each cluster head, ``Loc_Request`` of each head,
 one ``Loc_Reply`` slot per follower, ``Glo_Reply`` of each head. A slot lasts the beacon's

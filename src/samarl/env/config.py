@@ -34,7 +34,7 @@ class ConfigError(ValueError):
 
 
 class RewardConfig(StrictModel):
-    """Multi-objective reward of SPEC §6."""
+    """Multi-objective reward of docs/environment.md: Reward."""
 
     d_target_m: float = Field(30.0, gt=0.0, description="desired tracking range")
     d_auv_m: float = Field(10.0, gt=0.0, description="minimum safe spacing between AUVs")
@@ -80,7 +80,7 @@ class EpisodeConfig(StrictModel):
     target_distance_m: tuple[float, float] = (100.0, 300.0)
     coarse_position_std_m: float = Field(50.0, ge=0.0, description="USV's Glo_Request target hint")
     terminate_on_collision: bool = False
-    scene_obstacle_range_m: float = Field(25.0, gt=0.0, description="scene 3 trigger (SPEC §7)")
+    scene_obstacle_range_m: float = Field(25.0, gt=0.0, description="scene 3 trigger (docs/environment.md: Scenes)")
     failed_auvs: list[int] = Field(
         default_factory=list, description="AUVs switched off (a fault) after fail_at_step steps of every episode"
     )
@@ -164,7 +164,7 @@ class ScenarioConfig(StrictModel):
 
 
 def preset_names() -> list[str]:
-    """Every preset name `make_env` accepts, in the order of SPEC §10."""
+    """Every preset name `make_env` accepts, in the order of the paper's evaluation."""
     return [f"{s}-{c}" for s in SCALES for c in CONDITIONS]
 
 

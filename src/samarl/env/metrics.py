@@ -1,4 +1,4 @@
-"""The evaluation metrics of SPEC §10, in one module used by every evaluation.
+"""The evaluation metrics of docs/environment.md: Metrics, in one module used by every evaluation.
 
 Tracking accuracy (fixed definition, never tuned): over the second half of each episode
 (steps t >= floor(T/2) of an episode of T = `max_steps` steps), for every AUV i and its assigned
@@ -11,7 +11,7 @@ Beside it: target coverage (share of second-half steps in which a target has an 
 between live AUVs over the episode, collisions per episode, beacon delivery ratio and bits per
 AUV per second.
 
-The bits are compared, as SPEC §5's accounting asks, with the modem's capacity and with a naive
+The bits are compared, as the accounting of docs/communication.md does, with the modem's capacity and with a naive
 all-to-all state broadcast of the same information (`samarl.comms.network.naive_broadcast_bits`:
 every live AUV sending its state and detection to every other, one addressed packet each, once
 per beacon cycle): `naive_bits_per_auv_s` is that scheme's rate for the same episode, and
@@ -27,8 +27,8 @@ import torch
 
 from samarl.tensorstate import TensorState
 
-HIT_TOLERANCE = 0.25  # share of d_target (SPEC §10)
-COVERAGE_RANGE = 2.0  # multiple of d_target (SPEC §10)
+HIT_TOLERANCE = 0.25  # share of d_target (docs/environment.md: Metrics)
+COVERAGE_RANGE = 2.0  # multiple of d_target (docs/environment.md: Metrics)
 
 
 def second_half_start(max_steps: int) -> int:

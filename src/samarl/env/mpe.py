@@ -1,5 +1,5 @@
 """MPE2's `simple_spread_v3` as a `BatchedMultiAgentEnv`: the validation task whose published
-results the baselines are compared with (SPEC §9).
+results the baselines are compared with (docs/baselines.md).
 
 B copies of `mpe2.simple_spread_v3.parallel_env(N, max_cycles, continuous_actions=True,
 local_ratio)` are stepped one after the other in Python: PettingZoo's API steps one environment

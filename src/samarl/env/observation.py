@@ -1,4 +1,4 @@
-"""Layout of the local observation and of the global state (SPEC §3).
+"""Layout of the local observation and of the global state (docs/environment.md: Perception).
 
 The observation of AUV i is a flat vector of named segments, each divided by a fixed scale so
 that typical values lie in about [-1, 1]. `ObservationLayout` is the single source of the

@@ -1,4 +1,4 @@
-"""The multi-objective reward of SPEC §6, every component on its own, and SA-MARL's split.
+"""The multi-objective reward of docs/environment.md: Reward, every component on its own, and SA-MARL's split.
 
 Each function takes batched tensors ([B, N, ...]) and returns [B, N]; the weights are applied in
 `compute_reward`, which also forms the scene / general split:

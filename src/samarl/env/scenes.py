@@ -1,4 +1,4 @@
-"""Scene labels of SPEC §7, one per AUV and step, by rule (highest priority first).
+"""Scene labels of docs/environment.md: Scenes, one per AUV and step, by rule (highest priority first).
 
     3 obstacle avoidance: an obstacle, the seafloor or a wall within `scene_obstacle_range_m`
     2 encirclement:       a fresh target estimate and d_ij <= 2 d_target

@@ -20,7 +20,7 @@ class EnvSpec:
     state_dim: int
     act_dim: int
     n_scenes: int
-    """Number of scene labels (4 for the tracking task, SPEC §7); 0 when the task has none."""
+    """Number of scene labels (4 for the tracking task, docs/environment.md: Scenes); 0 when the task has none."""
     episode_limit: int
     """Steps until truncation."""
 
@@ -32,9 +32,9 @@ class StepResult:
     obs: torch.Tensor  # [B, N, O] float32, the observation to act on next
     state: torch.Tensor  # [B, S] global state for centralised critics
     reward: torch.Tensor  # [B, N] total reward = reward_scene + reward_general
-    reward_scene: torch.Tensor  # [B, N] SA-MARL scene reward (SPEC §6)
-    reward_general: torch.Tensor  # [B, N] SA-MARL general reward (SPEC §6)
-    scene: torch.Tensor  # [B, N] long scene label (SPEC §7), -1 where the task has none
+    reward_scene: torch.Tensor  # [B, N] SA-MARL scene reward (docs/environment.md: Reward)
+    reward_general: torch.Tensor  # [B, N] SA-MARL general reward (docs/environment.md: Reward)
+    scene: torch.Tensor  # [B, N] long scene label (docs/environment.md: Scenes), -1 where the task has none
     terminated: torch.Tensor  # [B] bool
     truncated: torch.Tensor  # [B] bool
     topology: torch.Tensor  # [B, N, N] bool, i hears j this step (diagonal True)

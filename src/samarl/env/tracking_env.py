@@ -1,7 +1,7 @@
 """The batched multi-AUV multi-target tracking environment.
 
 B independent worlds step side by side as [B, N, ...] tensors. One policy step, in the order of
-SPEC §1:
+The paper's layers (docs/architecture.md):
 
     actions -> execution (setpoints, PID substeps, thrust and torque, dynamics with currents)
             -> collisions -> currents and targets move
@@ -164,7 +164,7 @@ class TrackingEnv:
         half = self.arena_size / 2.0
         terrain = Terrain.sample(cfg.world.arena, k, gen, dev)
 
-        # Launch point per cluster, then AUVs dispersed around it (SPEC §2 initial placement).
+        # Launch point per cluster, then AUVs dispersed around it (docs/environment.md: World initial placement).
         margin = min(0.6 * half, 100.0 + cfg.episode.launch_spread_m)
         launch_xy = (torch.rand(k, self.n_clusters, 2, generator=gen, device=dev) * 2 - 1) * (half - margin)
         radius = cfg.episode.launch_spread_m * torch.sqrt(torch.rand(k, N, generator=gen, device=dev))
@@ -217,7 +217,7 @@ class TrackingEnv:
             cfg.world.targets, tgt_pos, k, gen, dev, terrain, arena_size=self.arena_size, obstacles=obstacles
         )
         pid = AutopilotState.zeros(k, N, dev)
-        # The USV's coarse long-range fix of every target, sent in Glo_Request (SPEC §2).
+        # The USV's coarse long-range fix of every target, sent in Glo_Request (docs/environment.md: World).
         hint = tgt_pos + cfg.episode.coarse_position_std_m * torch.randn(k, M, 3, generator=gen, device=dev)
         hint[..., 2] = hint[..., 2].clamp(max=-1.0)
 
@@ -347,7 +347,7 @@ class TrackingEnv:
         return cache[(n, m)]
 
     def _allocate(self, env_ids: torch.Tensor, force: bool = False) -> None:
-        """Balanced Hungarian assignment per cluster (SPEC §5) for `env_ids`, with hysteresis.
+        """Balanced Hungarian assignment per cluster (docs/communication.md) for `env_ids`, with hysteresis.
 
         The heads plan from what they know (`Network.head_view`: the members' positions as last
         heard, the members they believe alive, their fused target estimates); `force` is the
@@ -543,7 +543,7 @@ class TrackingEnv:
         actions = actions.clamp(-1.0, 1.0) * self.alive.unsqueeze(-1)
         approach_before = self._approach_distance()  # the approach shaping's Phi(s), with the assignment in force
 
-        # Execution layer: setpoints -> PID -> thrust/torque -> dynamics with the current (SPEC §4).
+        # Execution layer: setpoints -> PID -> thrust/torque -> dynamics with the current (docs/environment.md: Execution).
         current = self.current
         executed = self.execution.step(
             self.auv,

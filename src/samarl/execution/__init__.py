@@ -1,1 +1,1 @@
-"""Execution layer: action mapper, PID autopilot, actuator limits, Error_flag (SPEC §4)."""
+"""Execution layer: action mapper, PID autopilot, actuator limits, Error_flag (docs/environment.md: Execution)."""

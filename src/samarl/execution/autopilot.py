@@ -1,4 +1,4 @@
-"""PID autopilot (SPEC §4): speed, heading and pitch loops with feed-forward and anti-windup.
+"""PID autopilot (docs/environment.md: Execution): speed, heading and pitch loops with feed-forward and anti-windup.
 
 Three decoupled loops in the usual form for a torpedo-shaped AUV (Fossen 2011, ch. 12, PID
 autopilots):

@@ -1,4 +1,4 @@
-"""Action mapper (SPEC §4): the policy's velocity command becomes autopilot setpoints.
+"""Action mapper (docs/environment.md: Execution): the policy's velocity command becomes autopilot setpoints.
 
 a ∈ [-1, 1]³ is a velocity over ground in units of the max speed. With current compensation the
 local current estimate is subtracted, giving the velocity the vehicle must hold through the water

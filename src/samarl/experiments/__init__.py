@@ -1,1 +1,1 @@
-"""Training runs, evaluation, sweeps and figures (SPEC §10)."""
+"""Training runs, evaluation, sweeps and figures (docs/environment.md: Metrics)."""

@@ -1,7 +1,7 @@
 """Evaluation of a policy on the metric module: whole episodes, batched, deterministic.
 
 Every episode runs in its own world of one batched environment (seeds disjoint from training
-are the caller's choice), the policy maps observations to actions, and the metrics of SPEC §10
+are the caller's choice), the policy maps observations to actions, and the metrics of docs/environment.md: Metrics
 come from the environment's `MetricTracker` when each episode ends.
 """
 

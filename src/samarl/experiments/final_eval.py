@@ -1,4 +1,4 @@
-"""The final evaluation of a run (SPEC §10), and the replay of one evaluated episode.
+"""The final evaluation of a run (docs/environment.md: Metrics), and the replay of one evaluated episode.
 
 `evaluate_run(run_dir)` loads the trained algorithm from the run's checkpoint and runs its
 deterministic policy for `episodes` episodes (at least 20 for the headline metric) on the run's
@@ -54,7 +54,7 @@ from samarl.viz.scene import scene_from_episode
 
 FINAL_EVAL_SEED_OFFSET = 2_000_000
 """Final evaluation worlds: far from the training seeds and from EVAL_SEED_OFFSET + seed."""
-DEFAULT_EPISODES = 20  # SPEC §10: at least 20 evaluation episodes
+DEFAULT_EPISODES = 20  # the metric's minimum (docs/environment.md: Metrics)
 BASELINE_POLICIES = ("scripted", "random")
 
 PolicyFactory = Callable[[TrackingEnv], Policy]

@@ -9,7 +9,7 @@ Prediction to No-Regret Online Learning"): round 0 collects the observations the
 controller visits; every later round drives the worlds with the fitted actor (its deterministic
 action, as evaluated), labels the observations it visits with what the scripted controller would
 have done, and refits on everything collected so far. The fitted actor is then evaluated like a
-trained run (SPEC §10: deterministic policy, one episode in each of `episodes` worlds seeded
+trained run (the final evaluation's protocol: deterministic policy, one episode in each of `episodes` worlds seeded
 `2_000_000 + seed`) beside the scripted controller on the same worlds.
 
 If the imitating actor tracks close to the scripted controller, the observation carries what
@@ -151,7 +151,7 @@ class ImitationConfig:
     batch_size: int = 1024
     lr: float = 1e-3
     episodes: int = 20
-    """Evaluation worlds (SPEC §10: at least 20)."""
+    """Evaluation worlds (at least 20: the metric's minimum)."""
     critic_warmup_steps: int = 0
     """Fine-tuning, phase 1: environment steps of the algorithm's own updates with the actor's
     learning rate at 0, so its critic learns the imitating policy's values first (0: no fine-tuning)."""
@@ -293,7 +293,7 @@ def imitate(
 ) -> dict[str, Any]:
     """Fit `algo_name`'s actor (`build_imitator`) to the scripted controller (`dagger`), optionally
     fine-tune it (`finetune`), and evaluate it and the scripted controller on the same worlds.
-    Returns `dagger`'s losses and the policies' SPEC §10 metrics (means over the evaluation
+    Returns `dagger`'s losses and the policies' metrics (means over the evaluation
     episodes). `scripted`: the scripted controller's metrics on these worlds, if already measured
     (they depend on the preset, the seed and the number of episodes only)."""
     c = config or ImitationConfig()

@@ -1,4 +1,4 @@
-"""The validation runs of SPEC §9: an algorithm on PettingZoo/MPE2 `simple_spread_v3` (continuous
+"""The validation runs of docs/baselines.md: an algorithm on PettingZoo/MPE2 `simple_spread_v3` (continuous
 actions), a few seeds, the deterministic policy's final return beside a uniform random policy's.
 
     python -m samarl.experiments.mpe_check masac --seeds 0 1 2 --run-root runs/mpe

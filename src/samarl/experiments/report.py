@@ -1,4 +1,4 @@
-"""`samarl report DIR`: the figures and results tables of a sweep directory (SPEC §10).
+"""`samarl report DIR`: the figures and results tables of a sweep directory (docs/environment.md: Metrics).
 
 Layout read (every number in the report comes from these files):
 
@@ -546,7 +546,7 @@ def write_report(root: str | os.PathLike, out: str | os.PathLike | None = None) 
     accuracy = by_scenario("accuracy")
     if accuracy:
         written["accuracy_polar"] = figures.plot_polar_bars(
-            accuracy, out / "accuracy_polar", "Tracking accuracy (SPEC §10)", interval_note
+            accuracy, out / "accuracy_polar", "Tracking accuracy", interval_note
         )
     else:
         notes.append("No run has eval_final.json yet: the accuracy and communication figures are not drawn.")
@@ -712,7 +712,7 @@ def _results_markdown(sweep: Sweep, written: dict[str, list[Path]], notes: list[
     ]
 
     lines += [
-        "## Other metrics (SPEC §10)",
+        "## Other metrics",
         "",
         "Mean [95 % interval]; coverage, distance error and accuracy are over the second half of each episode.",
         "",

@@ -5,7 +5,7 @@ A run directory holds (written atomically by the trainer, see `samarl.algos.core
     run.json         what ran: trainer config, algorithm and its hyperparameters, env spec, preset
     scenario.json    the resolved scenario configuration
     episodes.jsonl   one line per finished training episode (return, reward components)
-    eval.jsonl       one line per evaluation (tracking accuracy and the other SPEC §10 metrics)
+    eval.jsonl       one line per evaluation (tracking accuracy and the other metrics)
     tb/              TensorBoard events
     checkpoint.pt    models, optimisers, normalisers, counters, RNG states, replay, env state
 
@@ -46,7 +46,7 @@ learners learned to drift beside the target. At 0.99 (horizon about 100 steps) i
 
 
 def tracking_evaluator(env: TrackingEnv, seed: int):
-    """`evaluate(algo, episodes)`: the deterministic policy on `env` (B = episodes), SPEC §10 metrics."""
+    """`evaluate(algo, episodes)`: the deterministic policy on `env` (B = episodes), the metrics of docs/environment.md."""
 
     def evaluate(algo, episodes: int) -> dict[str, float]:
         if env.num_envs != episodes:

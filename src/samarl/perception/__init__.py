@@ -1,1 +1,1 @@
-"""Perception layer: sonar models, target tracking filter, ego-motion (SPEC §3)."""
+"""Perception layer: sonar models, target tracking filter, ego-motion (docs/environment.md: Perception)."""

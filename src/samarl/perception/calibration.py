@@ -1,4 +1,4 @@
-"""Least-squares calibration of the active sonar defaults to the detection curve of SPEC §3.
+"""Least-squares calibration of the active sonar defaults to the detection curve of docs/environment.md: Perception.
 
 The target: in calm water P_d ~ 0.95 at 100 m, ~ 0.5 at 180 m and ~ 0 past 250 m. Source level,
 target strength, noise level and directivity index are fixed by the hardware and the sea

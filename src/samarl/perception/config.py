@@ -11,7 +11,7 @@ class ActiveSonarConfig(StrictModel):
     """Active sonar equation SE = SL - 2 TL + TS - (NL + extra - DI) - DT, P_d = Phi(SE / sigma) (Urick 1983).
 
     Frequency, sigma_se_db and detection_threshold_db are the least-squares fit of
-    `samarl.perception.calibration` to the calm curve of SPEC §3 (P_d ~ 0.95 at 100 m, 0.5 near
+    `samarl.perception.calibration` to the calm curve of docs/environment.md: Perception (P_d ~ 0.95 at 100 m, 0.5 near
     180 m, ~ 0 beyond 250 m); docs/environment.md gives the table and the reasons.
     """
 

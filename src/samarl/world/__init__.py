@@ -1,1 +1,1 @@
-"""World layer: terrain, obstacles, AUV dynamics, targets and ocean currents (SPEC §2)."""
+"""World layer: terrain, obstacles, AUV dynamics, targets and ocean currents (docs/environment.md: World)."""

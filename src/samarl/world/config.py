@@ -57,7 +57,7 @@ class ObstacleConfig(StrictModel):
 
 
 class AUVConfig(StrictModel):
-    """REMUS-100-class vehicle (Prestero 2001; Fossen 2011). Defaults from SPEC §2."""
+    """REMUS-100-class vehicle (Prestero 2001; Fossen 2011). Defaults: docs/environment.md, "AUV dynamics"."""
 
     dynamics: Literal["auv", "particle"] = "auv"
     length_m: float = Field(1.6, gt=0.0)

@@ -290,7 +290,7 @@ class RelationalEncoder(nn.Module):
     or add as a residual).
 
     Without a mask every agent attends to every agent. The mask of the identity makes m_i a
-    function of x_i alone: the "no relational attention" ablation of SPEC §8.
+    function of x_i alone: the "no relational attention" ablation (docs/sa-marl.md).
 
     x [E, B, N, D] (one input per ensemble member) via `forward`, or x [B, N, D] shared by all
     members via `forward_shared`; mask [B, N, N] bool or None; output [E, B, N, D].

@@ -1,5 +1,5 @@
 """The relational replay buffer: transitions of all agents of one environment, with the
-communication topology and reception masks of their step (SPEC §5), as tensors on the training
+communication topology and reception masks of their step (docs/communication.md), as tensors on the training
 device.
 
 One row is one environment at one step (all N agents together, so centralised critics see the
