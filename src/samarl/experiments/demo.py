@@ -54,8 +54,8 @@ SHIPPED = "samarl-shipped"
 
 def shipped_policy(cfg: ScenarioConfig) -> Path | None:
     """The SA-MARL policy shipped for this scenario (a policy-only run directory), or None: one is
-    shipped for 4v2-calm, trained by `samarl train --algo samarl --preset 4v2-calm --steps 8000000
-    --num-envs 1024 --algo-set anneal_lr=true` and exported with `samarl export` (README, "The shipped
+    shipped for 4v2-calm, trained by `samarl train --algo samarl --preset 4v2-calm --steps 5242880
+    --algo-set anneal_lr=true` and exported with `samarl export` (README, "The shipped
     policy"); it serves only the scenario it was trained on."""
     path = Path(str(resources.files("samarl") / "pretrained" / f"samarl-{cfg.name}"))
     if not (path / "checkpoint.pt").exists():
