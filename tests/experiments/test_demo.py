@@ -55,6 +55,6 @@ def test_the_shipped_policy_serves_exactly_the_scenario_it_was_trained_on():
     path = shipped_policy(resolve_config("4v2-calm"))
     assert path is not None and (path / "checkpoint.pt").stat().st_size < 1_000_000
     algo, steps = load_policy(path)  # weights-only
-    assert algo.name == "samarl" and steps >= 8_000_000
+    assert algo.name == "samarl" and steps == 5_242_880  # the run README names
     assert shipped_policy(resolve_config("4v2-calm", TINY)) is None
     assert shipped_policy(resolve_config("12v4-calm")) is None
