@@ -160,7 +160,7 @@ def test_state_dict_resumes_episodes_exactly():
 
 
 def test_a_state_loaded_twice_continues_the_same_way_twice():
-    # Rollouts from one saved state (samarl.experiments.action_gap): stepping after a load must not
+    # Rollouts from one saved state (samarl.diagnostics.action_gap): stepping after a load must not
     # change the saved tensors, or the second load would start from where the first rollout ended.
     env = samarl.make_env("4v2-calm", num_envs=2, seed=3)
     env.reset()

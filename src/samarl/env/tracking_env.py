@@ -482,7 +482,7 @@ class TrackingEnv:
         if "network_generator" in state:
             self.network.set_random_state(state["network_generator"])
         # Copies, not views: the step updates some of these in place, and a state loaded twice
-        # (rollouts from one saved state, samarl.experiments.action_gap) must give the same worlds.
+        # (rollouts from one saved state, samarl.diagnostics.action_gap) must give the same worlds.
         for name in self._TENSOR_STATES:
             setattr(self, name, getattr(self, name).from_dict(state[name]).to(self.device).clone())
         for name in self._TENSORS:

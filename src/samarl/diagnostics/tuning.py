@@ -1,7 +1,7 @@
 """The small tuning sweep behind each algorithm's configuration file (issue 4, docs/tuning.md).
 
-    python -m samarl.experiments.tuning --out runs/tuning                 # all eight
-    python -m samarl.experiments.tuning --algos maddpg matd3 --out runs/tuning
+    python -m samarl.diagnostics.tuning --out runs/tuning                 # all eight
+    python -m samarl.diagnostics.tuning --algos maddpg matd3 --out runs/tuning
 
 Every algorithm gets the same care: its learning rate at three values (the configuration's and a
 factor of about three either side), two tuning seeds, on MPE2 `simple_spread_v3` at the budget of

@@ -6,7 +6,7 @@ import dataclasses
 
 import pytest
 
-from samarl.experiments import tuning
+from samarl.diagnostics import tuning
 
 
 def test_every_grid_holds_the_configured_value():

@@ -9,7 +9,7 @@ import torch
 import samarl
 from samarl.algos.registry import ALGORITHMS, make_algorithm
 from samarl.env.scripted import ScriptedController
-from samarl.experiments.imitation import (
+from samarl.diagnostics.imitation import (
     ImitationConfig,
     _collect,
     _fit,
@@ -149,7 +149,7 @@ def test_samarls_actor_imitates_the_scripted_controller_on_4v2_calm():
     ],
 )
 def test_the_command_refuses_bad_input_before_any_work(argv, message, capsys):
-    from samarl.experiments.imitation import main
+    from samarl.diagnostics.imitation import main
 
     with pytest.raises(SystemExit):
         main(argv)
@@ -157,18 +157,13 @@ def test_the_command_refuses_bad_input_before_any_work(argv, message, capsys):
 
 
 def _critic_probe():
-    import importlib.util
-    from pathlib import Path
+    from samarl.diagnostics import critic_probe
 
-    path = Path(__file__).resolve().parents[2] / "scripts" / "critic_probe.py"
-    spec = importlib.util.spec_from_file_location("critic_probe", path)
-    probe = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(probe)
-    return probe
+    return critic_probe
 
 
 def test_the_critic_probes_returns_restart_at_each_episode_end():
-    """scripts/critic_probe.py's G_t = r_t + gamma G_{t+1}, cut where an episode ends."""
+    """samarl.diagnostics.critic_probe's G_t = r_t + gamma G_{t+1}, cut where an episode ends."""
     probe = _critic_probe()
     reward = torch.tensor([[1.0], [2.0], [4.0], [8.0]])  # [T, B = 1]
     done = torch.tensor([[False], [True], [False], [False]])

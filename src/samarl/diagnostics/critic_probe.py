@@ -1,6 +1,6 @@
 """What MATD3's critic has learned of a tracking policy: does it rank the scripted action first?
 
-The imitation diagnostic (`samarl.experiments.imitation`, docs/sa-marl-offpolicy.md) fits MATD3's actor to
+The imitation diagnostic (`samarl.diagnostics.imitation`, docs/sa-marl-offpolicy.md) fits MATD3's actor to
 the scripted controller; then the critic alone is trained on that policy's own experience (the
 actor's learning rate at 0), and, after each phase below, 2,048 transitions are drawn from the
 replay buffer and the critic asked, agent by agent: with every other agent on its scripted action,
@@ -14,11 +14,11 @@ forward inside the buffer's episodes, which are cut where a phase's steps end, s
 short for the transitions just before; not computed with `n_step` > 1, whose rows hold n-step
 sums), and how far the actor's action is from the scripted one.
 
-    python scripts/critic_probe.py                                    # seed 0: 8,000 critic steps, then 4,000 full steps
-    python scripts/critic_probe.py --critic-warmup-steps 32000
-    python scripts/critic_probe.py --algo-set exploration_noise=0.3   # actions that vary more per state
-    python scripts/critic_probe.py --algo-set n_step=10               # 10-step returns in the critic's targets
-    python scripts/critic_probe.py --critic-warmup-steps 32000 --fit-returns 30   # and a critic fitted to returns
+    python -m samarl.diagnostics.critic_probe                                    # seed 0: 8,000 critic steps, then 4,000 full steps
+    python -m samarl.diagnostics.critic_probe --critic-warmup-steps 32000
+    python -m samarl.diagnostics.critic_probe --algo-set exploration_noise=0.3   # actions that vary more per state
+    python -m samarl.diagnostics.critic_probe --algo-set n_step=10               # 10-step returns in the critic's targets
+    python -m samarl.diagnostics.critic_probe --critic-warmup-steps 32000 --fit-returns 30   # and a critic fitted to returns
 
 With `--fit-returns EPOCHS`, a fresh critic of the same architecture is also regressed, after the
 critic phase, on the Monte-Carlo returns of the buffer's rows that have 300 steps of their episode
@@ -42,7 +42,7 @@ from samarl.algos.core.returns import gae
 from samarl.algos.core.seeding import seeded_init
 from samarl.env.config import parse_cli_override
 from samarl.env.scripted import ScriptedController
-from samarl.experiments.imitation import ImitationConfig, actor_action, build_imitator, dagger, finetune
+from samarl.diagnostics.imitation import ImitationConfig, actor_action, build_imitator, dagger, finetune
 
 PAIRS = 2_048
 RETURN_HORIZON = 300  # gamma^300 = 0.05 of a complete row's return is missing at 0.99

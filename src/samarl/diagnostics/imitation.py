@@ -19,8 +19,8 @@ is the learning signal and the steps, not information or capacity. With `critic_
 shows whether those updates keep a policy that tracks (docs/sa-marl-offpolicy.md: on 4v2-calm they do not).
 This is a diagnostic, not a training method of the package: no algorithm is pretrained with it.
 
-    python -m samarl.experiments.imitation --algo samarl --preset 4v2-calm --seeds 0,1,2
-    python -m samarl.experiments.imitation --algo matd3 --critic-warmup-steps 8000 --finetune-steps 16000
+    python -m samarl.diagnostics.imitation --algo samarl --preset 4v2-calm --seeds 0,1,2
+    python -m samarl.diagnostics.imitation --algo matd3 --critic-warmup-steps 8000 --finetune-steps 16000
 
 The regression target is the scripted action in [-1, 1]^3 and the loss the mean squared error of
 the actor's deterministic action: tanh(mean) for the squashed-Gaussian actors (SA-MARL, MASAC,

@@ -17,11 +17,11 @@ state:
 The difference of agent i's discounted return (gamma as in training, 0.99), G(scripted) - G(variant),
 is a sample of Q(s, scripted) - Q(s, variant) under the scripted policy, truncated at the horizon
 (gamma^horizon of the tail is dropped, the same tail in both rollouts). The variants are those of
-`scripts/critic_probe.py`: a uniform random action, zero (the command "stop") and the opposite of
+`samarl.diagnostics.critic_probe`: a uniform random action, zero (the command "stop") and the opposite of
 the scripted one.
 
-    python -m samarl.experiments.action_gap                       # 4v2-calm, hold 1, 5 and 20 steps
-    python -m samarl.experiments.action_gap --preset 12v4-calm --seeds 0,1,2
+    python -m samarl.diagnostics.action_gap                       # 4v2-calm, hold 1, 5 and 20 steps
+    python -m samarl.diagnostics.action_gap --preset 12v4-calm --seeds 0,1,2
 
 This is a diagnostic (docs/sa-marl-offpolicy.md, "Why the critic cannot rank"); nothing in training uses it.
 """
@@ -171,7 +171,7 @@ def summarise(per_seed: Sequence[dict[str, torch.Tensor]]) -> dict[str, dict[str
 
 def main(argv: Sequence[str] | None = None) -> None:
     parser = argparse.ArgumentParser(
-        prog="python -m samarl.experiments.action_gap", description=__doc__.splitlines()[0]
+        prog="python -m samarl.diagnostics.action_gap", description=__doc__.splitlines()[0]
     )
     parser.add_argument("--preset", default=GapConfig.preset)
     parser.add_argument("--seeds", default="0", help="comma-separated world seeds, e.g. 0,1,2")

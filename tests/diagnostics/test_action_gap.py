@@ -7,7 +7,7 @@ import torch
 
 import samarl
 from samarl.env.scripted import ScriptedController
-from samarl.experiments.action_gap import GapConfig, main, measure, rollout_return, summarise, variant_action
+from samarl.diagnostics.action_gap import GapConfig, main, measure, rollout_return, summarise, variant_action
 
 
 def _env_at_step(steps: int):
