@@ -223,8 +223,7 @@ class ReplayBuffer:
         }
         self.ptr = 0  # next row to write
         self.size = 0  # rows filled
-        self.rows_per_add: int | None = None  # B of every add so far (None: none yet, or they differed)
-        self._uniform_adds = True
+        self.rows_per_add: int | None = None  # B of every add so far (None: none yet; 0: adds differed)
 
     def __len__(self) -> int:
         return self.size
@@ -244,10 +243,8 @@ class ReplayBuffer:
             self.storage[name][rows] = value.to(self.device, dtype)
         self.ptr = (self.ptr + b) % self.capacity
         self.size = min(self.size + b, self.capacity)
-        if self._uniform_adds and self.rows_per_add in (None, b):
-            self.rows_per_add = b
-        else:  # adds of different sizes: no fixed stride between a row and its successor
-            self._uniform_adds, self.rows_per_add = False, None
+        # Adds of different sizes (0 from then on): no fixed stride between a row and its successor.
+        self.rows_per_add = b if self.rows_per_add in (None, b) else 0
 
     def sample_indices(
         self, batch_size: int, generator: torch.Generator, weights: torch.Tensor | None = None
@@ -284,11 +281,12 @@ class ReplayBuffer:
         order = (self.ptr - self.size + torch.arange(self.size, device=self.device)) % self.capacity  # oldest first
         return order[: self.size - stride], order[stride:]
 
-    def _matching_stride(self) -> int | None:
-        """The stride (a multiple of the rows per add) at which most next_* rows equal a later row's
-        fields, or None where adds differed in size or fewer than half the rows match."""
+    def _matching_stride(self) -> tuple[int, torch.Tensor] | None:
+        """(stride, rows): the stride (a multiple of the rows per add) at which most next_* rows
+        equal a later row's fields, and those rows; None where adds differed in size or fewer than
+        half the rows match."""
         b = self.rows_per_add
-        if b is None:
+        if not b:
             return None
         best, best_share = None, 0.5
         for k in range(1, 11):
@@ -298,7 +296,7 @@ class ReplayBuffer:
             same = self._same_rows(rows, later)
             share = float(same.float().mean())
             if share > best_share:
-                best, best_share = k * b, share
+                best, best_share = (k * b, rows[same]), share
             if share > 0.9:
                 break
         return best
@@ -316,11 +314,11 @@ class ReplayBuffer:
             name: _narrow(t[: self.size]).cpu() for name, t in self.storage.items()
         }  # views: see checkpoint.save
         out = {"capacity": self.capacity, "ptr": self.ptr, "size": self.size, "storage": storage}
-        stride = self._matching_stride()
-        if stride is not None:
-            rows, later = self._successor(stride)
+        match = self._matching_stride()
+        if match is not None:
+            stride, rows = match
             derived = torch.zeros(self.size, dtype=torch.bool, device=self.device)
-            derived[rows[self._same_rows(rows, later)]] = True
+            derived[rows] = True
             for nxt, _ in SHARED_NEXT:
                 storage[nxt] = storage[nxt][~derived.cpu()]
             out["next_from_later_row"] = {"stride": stride, "derived": derived.cpu()}
