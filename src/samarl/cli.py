@@ -118,7 +118,10 @@ def cmd_demo(args: argparse.Namespace) -> int:
         workers=args.workers,
         progress=not args.no_progress,
     )
-    print(f"\nfinal evaluation, {args.episodes} episodes per policy (mean [95 % interval] over episodes):")
+    print(
+        f"\nfinal evaluation on the unseen worlds of each of the {len(seeds)} training seeds, {args.episodes} "
+        "episodes each: mean over seeds [95 % bootstrap interval over seeds]; each policy ran on the same worlds"
+    )
     print(result["table"])
     print("\nwritten:")
     for name in ("replay", "replay_scripted", "convergence_demo", "accuracy_polar", "snapshot_4v2"):

@@ -3,7 +3,9 @@ second call continues instead of starting over."""
 
 from samarl.cli import main
 from samarl.experiments.demo import run_demo
+from samarl.experiments.report_cells import reference_cell
 from samarl.experiments.runs import read_json
+from samarl.experiments.sweep_reader import load_sweep
 
 TINY = {"episode.max_steps": 20}
 
@@ -19,10 +21,18 @@ def test_demo_trains_evaluates_against_the_references_and_writes_figures_and_rep
         record = read_json(out / "samarl" / "4v2-calm" / f"seed{seed}" / "eval_final.json")
         assert record["checkpoint_env_steps"] >= 64 and record["episodes"] == 2
     for policy in ("scripted", "random"):
-        assert read_json(out / "_reference" / policy / "4v2-calm" / "eval_final.json")["policy"] == policy
-    header = result["table"].splitlines()[0]
-    assert header == "| metric | SA-MARL | scripted | random |"
-    assert len(result["table"].splitlines()) == 2 + 5
+        for seed in (0, 1):  # each reference on each training seed's final-evaluation worlds
+            record = read_json(out / "_reference" / policy / "4v2-calm" / f"seed{seed}" / "eval_final.json")
+            assert record["policy"] == policy and record["seed"] == 2_000_000 + seed
+    table = result["table"].splitlines()
+    assert table[0] == "| metric | SA-MARL | scripted | random |"
+    assert len(table) == 2 + 5
+    # the same cells as the report: a mean over the two seeds, with the report's interval
+    sweep = load_sweep(out, skip=out / "report")
+    accuracy = reference_cell(sweep, "scripted", "4v2-calm", "accuracy")
+    assert accuracy.over == "seeds" and len(accuracy.values) == 2
+    row = next(line for line in table if line.startswith("| tracking accuracy"))
+    assert row.split("|")[3].strip().startswith(f"{accuracy.summary.mean:.3f}")
     for name in (
         "replay.html",
         "replay_scripted.html",

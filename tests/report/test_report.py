@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from samarl.experiments import report as rep
-from samarl.experiments.stats import mean_ci
+from samarl.experiments.stats import interval, mean_ci
 
 from report_sweep import ALGORITHMS, PRESETS, SEEDS
 
@@ -96,14 +96,14 @@ def test_other_metrics_table_holds_the_mean_over_seeds_of_each_metric(sweep_dir,
                 )
 
 
-def test_results_json_holds_the_seed_means_and_their_t_interval(sweep_dir, report_dir):
+def test_results_json_holds_the_seed_means_and_their_bounded_interval(sweep_dir, report_dir):
     results = json.loads((report_dir / "results.json").read_text())["scenarios"]
     for algo in ALGORITHMS:
         for preset in PRESETS:
             for metric in ("distance_error_m", "bits_per_auv_s", "return"):
                 per_seed = [float(np.mean(_eval_final(sweep_dir, algo, preset, s)["metrics"][metric])) for s in SEEDS]
                 entry = results[preset][algo][metric]
-                expected = mean_ci(per_seed)
+                expected = interval(per_seed, metric)
                 assert entry["values"] == pytest.approx(per_seed)
                 assert (entry["mean"], entry["low"], entry["high"]) == pytest.approx(
                     (expected.mean, expected.low, expected.high)
@@ -194,7 +194,7 @@ def test_a_bad_episode_line_is_an_error_naming_the_line(sweep_dir, tmp_path):
     root, run = _one_run_copy(sweep_dir, tmp_path)
     lines = (run / "episodes.jsonl").read_text().splitlines()
     (run / "episodes.jsonl").write_text("\n".join([lines[0], '{"episode": 2}'] + lines[2:]) + "\n")
-    with pytest.raises(rep.ReportError, match=r"episodes.jsonl line 2: expected .*'return'"):
+    with pytest.raises(rep.ReportError, match=r"episodes.jsonl is damaged: line 2 .*'return'"):
         rep.write_report(root)
 
 
@@ -231,12 +231,15 @@ def test_the_curve_ends_where_fewer_than_two_seeds_remain():
     assert curve.x[0] == 2.5 and curve.x[-1] == 27.5
 
 
-def test_the_band_is_the_t_interval_over_seeds_per_bin():
+def test_the_band_is_the_bootstrap_interval_over_seeds_per_bin():
+    """Over seeds, not their raw spread, and never wider than it: the t-interval of three seeds
+    (t = 4.3) reaches far past them."""
     a, b, c = np.zeros(4), np.full(4, 2.0), np.full(4, 7.0)
     curve = rep.convergence_curve([a, b, c], width=1)
-    expected = mean_ci([0.0, 2.0, 7.0])
+    expected = interval([0.0, 2.0, 7.0], "return")
     assert curve.mean == pytest.approx(np.full(4, expected.mean))
     assert (curve.low[0], curve.high[0]) == pytest.approx((expected.low, expected.high))
+    assert 0.0 <= curve.low[0] < curve.high[0] <= 7.0 and mean_ci([0.0, 2.0, 7.0]).low < 0.0
 
 
 def test_a_single_seed_gives_its_own_line_without_a_band():

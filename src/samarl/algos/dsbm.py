@@ -266,7 +266,7 @@ class DSBM(MAAC):
         """(2) rows drawn uniformly or by priority, with their importance weights; (3) the reward
         reshaped with the current lambda."""
         index, weight = self.resampler.draw(self.buffer, self.config.batch_size, self.generator)
-        batch = self.buffer.gather(index)
+        batch = self.normalized(self.buffer.gather(index))
         fields = {**vars(batch), "reward": self.shaping.reshape(batch, self.config.gamma)}
         return WeightedBatch(**fields, weight=weight)
 

@@ -90,7 +90,7 @@ class MADDPG(OffPolicyAlgorithm):
     @torch.no_grad()
     def act(self, obs: torch.Tensor, state: torch.Tensor | None, *, deterministic: bool) -> torch.Tensor:
         """obs [B, N, O] -> a [B, N, A] = mu(o) (+ sigma eps when exploring), in [-1, 1]."""
-        action = self.policy(self.actor, obs.to(self.device))
+        action = self.policy(self.actor, self.actor_obs(obs.to(self.device)))
         if deterministic:
             return action
         eps = torch.randn(action.shape, generator=self.generator, device=self.device)

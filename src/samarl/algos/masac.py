@@ -92,7 +92,7 @@ class MASAC(OffPolicyAlgorithm):
     @torch.no_grad()
     def act(self, obs: torch.Tensor, state: torch.Tensor | None, *, deterministic: bool) -> torch.Tensor:
         """obs [B, N, O] -> a [B, N, A]: a sample of pi when exploring, tanh(mu) when not."""
-        return self.policy(obs.to(self.device), deterministic)[0]
+        return self.policy(self.actor_obs(obs.to(self.device)), deterministic)[0]
 
     # ------------------------------------------------------------------------ losses (paper order)
 

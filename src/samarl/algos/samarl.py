@@ -303,7 +303,7 @@ class SAMARL(OffPolicyAlgorithm):
     def act(self, obs: torch.Tensor, state: torch.Tensor | None, *, deterministic: bool) -> torch.Tensor:
         """obs [B, N, O] -> a [B, N, A] in [-1, 1]. TD3: mu(o) (+ sigma eps when exploring);
         SAC: tanh(mean) when deterministic, a sample of pi(. | o) otherwise."""
-        action, _ = self.policy(self.actor, obs.to(self.device), deterministic)
+        action, _ = self.policy(self.actor, self.actor_obs(obs.to(self.device)), deterministic)
         if deterministic or self.sac:
             return action
         eps = torch.randn(action.shape, generator=self.generator, device=self.device)
@@ -313,7 +313,10 @@ class SAMARL(OffPolicyAlgorithm):
     def identify_scenes(self, obs: torch.Tensor, state: torch.Tensor) -> torch.Tensor:
         """The trained scene weights for scoring the identification against the labels
         (confusion matrix): obs [B, N, O], state [B, S] -> [B, N, K]."""
-        return self.scene_weights(self.critic, self.critic.represent(obs.to(self.device), state.to(self.device)))
+        obs, state = self.actor_obs(obs.to(self.device)), state.to(self.device)
+        if self.input_norm is not None:
+            state = self.input_norm["state"].normalize(state)
+        return self.scene_weights(self.critic, self.critic.represent(obs, state))
 
     # ------------------------------------------------------------------------ losses (paper order)
 

@@ -7,7 +7,9 @@
 2. the final evaluation of each seed (deterministic policy, `episodes` worlds from seeds disjoint
    from training) and the same for the scripted controller, a uniform random policy and, on
    4v2-calm, the SA-MARL policy shipped in the package (trained longer by the same command, see
-   `shipped_policy`), on the worlds of seed 0, written to OUT/_reference/POLICY/PRESET/;
+   `shipped_policy`), each on the final-evaluation worlds of every training seed, written to
+   OUT/_reference/POLICY/PRESET/seedS/, so that every column of the comparison is a mean over
+   seeds with the same interval as the report's;
 3. the report of the directory (figures and results.md, samarl.experiments.report), a
    convergence figure of the one preset, and two interactive 3-D replays: SA-MARL's first
    evaluation episode and the scripted controller's on the same world.
@@ -18,27 +20,22 @@ killed demo continues where it stopped.
 
 from __future__ import annotations
 
+import math
 import os
 import shutil
 from importlib import resources
 from pathlib import Path
 from typing import Any, Callable, Mapping
 
-import numpy as np
 
 from samarl.env.config import ScenarioConfig
 from samarl.env.factory import resolve_config
 from samarl.experiments import report as report_mod
 from samarl.experiments.defaults import DEMO_ALGO, DEMO_NUM_ENVS, DEMO_SEEDS, DEMO_STEPS
-from samarl.experiments.final_eval import (
-    evaluate_baseline,
-    evaluate_run,
-    final_eval_seed,
-    metric_arrays,
-    write_episode_replay,
-)
+from samarl.experiments.final_eval import evaluate_baseline, evaluate_run, final_eval_seed, write_episode_replay
+from samarl.experiments.report_cells import algorithm_cell, reference_cell
 from samarl.experiments.runs import EVAL_FINAL, read_json, read_scenario
-from samarl.experiments.stats import mean_ci
+from samarl.experiments.sweep_reader import REFERENCE_DIR, Sweep, load_sweep
 from samarl.experiments.sweep import load_grid, sweep
 from samarl.viz import figures
 
@@ -66,26 +63,55 @@ def shipped_policy(cfg: ScenarioConfig) -> Path | None:
     return path
 
 
-def _pooled(records: list[dict[str, Any]], key: str) -> np.ndarray:
-    return np.concatenate([metric_arrays(r).get(key, np.array([np.nan])) for r in records])
-
-
-def comparison_table(learned: list[dict[str, Any]], references: Mapping[str, dict[str, Any]]) -> str:
-    """Markdown: each metric's mean and 95 % interval over evaluation episodes (SA-MARL's episodes of
-    every seed pooled)."""
-    columns = {
-        "SA-MARL": learned,
-        **{("SA-MARL shipped" if name == SHIPPED else name): [rec] for name, rec in references.items()},
-    }
-    header = "| metric | " + " | ".join(columns) + " |"
-    lines = [header, "|---|" + "---|" * len(columns)]
+def comparison_table(sweep: Sweep, preset: str, references: list[str]) -> str:
+    """Markdown: each metric's mean and 95 % interval over seeds (stats.interval), the same cells
+    as the report's results.md: SA-MARL's value of a seed is the mean over its final-evaluation
+    episodes, each reference's the mean over the same worlds."""
+    cells = {"SA-MARL": lambda m: algorithm_cell(sweep, DEMO_ALGO, preset, m)}
+    for name in references:
+        cells["SA-MARL shipped" if name == SHIPPED else name] = lambda m, name=name: reference_cell(
+            sweep, name, preset, m
+        )
+    header = "| metric | " + " | ".join(cells) + " |"
+    lines = [header, "|---|" + "---|" * len(cells)]
     for key, title, decimals in SHOWN:
-        cells = []
-        for records in columns.values():
-            s = mean_ci(_pooled(records, key))
-            cells.append(f"{s.mean:.{decimals}f} [{s.low:.{decimals}f}, {s.high:.{decimals}f}]" if s.n else "—")
-        lines.append(f"| {title} | " + " | ".join(cells) + " |")
+        row = []
+        for cell_of in cells.values():
+            cell = cell_of(key)
+            s = cell.summary if cell is not None else None
+            if s is None or not s.n:
+                row.append("—")
+            elif math.isfinite(s.low) and math.isfinite(s.high):
+                row.append(f"{s.mean:.{decimals}f} [{s.low:.{decimals}f}, {s.high:.{decimals}f}]")
+            else:
+                row.append(f"{s.mean:.{decimals}f}")
+        lines.append(f"| {title} | " + " | ".join(row) + " |")
     return "\n".join(lines)
+
+
+def _evaluate_references(
+    out: Path, cfg: ScenarioConfig, seeds: tuple[int, ...], episodes: int, progress: bool, log
+) -> list[str]:
+    """The references on the final-evaluation worlds of each training seed, in
+    OUT/_reference/POLICY/PRESET/seedS/ (one evaluation each; complete ones are kept)."""
+    names = []
+    shipped = shipped_policy(cfg)
+    if shipped is not None:
+        names.append(SHIPPED)
+        for s in seeds:
+            ref_dir = out / REFERENCE_DIR / SHIPPED / cfg.name / f"seed{s}"
+            if not (ref_dir / EVAL_FINAL).exists():
+                shutil.copytree(shipped, ref_dir, dirs_exist_ok=True)
+                steps = read_json(ref_dir / "run.json")["exported_from"]["env_steps"]
+                log(f"evaluating the shipped SA-MARL policy ({steps:,} env steps of training) on seed {s}'s worlds")
+                evaluate_run(ref_dir, episodes=episodes, seed=final_eval_seed(s), progress=progress)
+    for policy in ("scripted", "random"):
+        names.append(policy)
+        for s in seeds:
+            ref_dir = out / REFERENCE_DIR / policy / cfg.name / f"seed{s}"
+            if not (ref_dir / EVAL_FINAL).exists():
+                evaluate_baseline(policy, ref_dir, cfg, episodes=episodes, seed=final_eval_seed(s), progress=progress)
+    return names
 
 
 def run_demo(
@@ -120,39 +146,22 @@ def run_demo(
     if result.failed:
         raise RuntimeError("the demo's training failed:\n" + "\n".join(o.error or o.run for o in result.failed))
 
-    references = {}
-    shipped = shipped_policy(cfg)
-    if shipped is not None:
-        ref_dir = out / report_mod.REFERENCE_DIR / SHIPPED / cfg.name
-        if not (ref_dir / EVAL_FINAL).exists():
-            shutil.copytree(shipped, ref_dir, dirs_exist_ok=True)
-            log(
-                f"evaluating the shipped SA-MARL policy ({read_json(ref_dir / 'run.json')['exported_from']['env_steps']:,} "
-                f"env steps of training) on the same worlds"
-            )
-            evaluate_run(ref_dir, episodes=episodes, seed=final_eval_seed(seeds[0]), progress=progress)
-        references[SHIPPED] = read_json(ref_dir / EVAL_FINAL)
-    for policy in ("scripted", "random"):
-        ref_dir = out / report_mod.REFERENCE_DIR / policy / cfg.name
-        if (ref_dir / EVAL_FINAL).exists():
-            references[policy] = read_json(ref_dir / EVAL_FINAL)
-        else:
-            references[policy] = evaluate_baseline(
-                policy, ref_dir, cfg, episodes=episodes, seed=final_eval_seed(seeds[0]), progress=progress
-            )
+    references = _evaluate_references(out, cfg, seeds, episodes, progress, log)
     run_dirs = [out / DEMO_ALGO / cfg.name / f"seed{s}" for s in seeds]
-    learned = [read_json(d / EVAL_FINAL) for d in run_dirs]
-    table = comparison_table(learned, references)
 
     written = report_mod.write_report(out, out / "report")
-    sweep_data = report_mod.load_sweep(out, skip=out / "report")
+    sweep_data = load_sweep(out, skip=out / "report")
+    table = comparison_table(sweep_data, cfg.name, references)
     written["convergence_demo"] = figures.plot_convergence(
         report_mod.convergence_panels(sweep_data, [[cfg.name]]), out / "convergence", report_mod.CONVERGENCE_CAPTION
     )
     written["replay"] = [write_episode_replay(run_dirs[0], 0, out / "replay.html", progress=progress)]
     written["replay_scripted"] = [
         write_episode_replay(
-            out / report_mod.REFERENCE_DIR / "scripted" / cfg.name, 0, out / "replay_scripted.html", progress=progress
+            out / REFERENCE_DIR / "scripted" / cfg.name / f"seed{seeds[0]}",
+            0,
+            out / "replay_scripted.html",
+            progress=progress,
         )
     ]
     return {"table": table, "written": written, "runs": [str(d) for d in run_dirs]}

@@ -13,7 +13,7 @@ import numpy as np
 import torch
 
 from samarl.env.tracking_env import TrackingEnv
-from samarl.experiments.stats import Summary, mean_ci
+from samarl.experiments.stats import Summary, interval
 
 Policy = Callable[[torch.Tensor], torch.Tensor]
 
@@ -43,7 +43,7 @@ def run_episodes(env: TrackingEnv, policy: Policy, seed: int, record: bool = Fal
 
 
 def summarize(metrics: dict[str, np.ndarray]) -> dict[str, Summary]:
-    return {k: mean_ci(v) for k, v in metrics.items()}
+    return {k: interval(v, k) for k, v in metrics.items()}
 
 
 RECORDED = ("auv_pos", "target_pos", "assignment", "alive", "ring_points", "scene", "topology", "reward", "roles")

@@ -47,7 +47,7 @@ from samarl.experiments.runs import (
     write_json_atomic,
     write_npz_atomic,
 )
-from samarl.experiments.stats import mean_ci
+from samarl.experiments.stats import interval
 from samarl.experiments.train import EVAL_SEED_OFFSET
 from samarl.viz.replay import write_replay
 from samarl.viz.scene import scene_from_episode
@@ -137,7 +137,7 @@ def _write_evaluation(
         os.remove(out_dir / TRAJECTORIES)  # it recorded an earlier evaluation
     summary = {}
     for name, values in metrics.items():
-        s = mean_ci(values)
+        s = interval(values, name)
         summary[name] = {
             "mean": finite_or_none(s.mean),
             "lo": finite_or_none(s.low),

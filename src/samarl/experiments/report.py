@@ -1,16 +1,6 @@
 """`samarl report DIR`: the figures and results tables of a sweep directory (docs/environment.md: Metrics).
 
-Layout read (every number in the report comes from these files):
-
-    DIR/ALGO/PRESET/seedS/run.json           trainer config, algorithm and hyperparameters, preset
-    DIR/ALGO/PRESET/seedS/scenario.json      the resolved scenario
-    DIR/ALGO/PRESET/seedS/episodes.jsonl     one line per finished training episode ("episode", "return", ...)
-    DIR/ALGO/PRESET/seedS/eval_final.json    the final evaluation, when the run is complete:
-        {"episodes": E, "seed": s, "checkpoint_env_steps": n,
-         "metrics": {name: [E floats]}, "summary": {name: {"mean", "lo", "hi", "n"}}}
-    DIR/ALGO/PRESET/seedS/trajectories.npz   recorded evaluation episodes, time first (optional)
-    DIR/_reference/POLICY/PRESET/eval_final.json   non-learning references (scripted, random)
-    DIR/sweep.json                           the sweep's record; a run's "seconds" there is its wall time
+The files it reads and how they are checked: samarl.experiments.sweep_reader.
 
 Written to the output folder (default DIR/report): convergence, accuracy_polar, communication
 and one snapshot_SCALE figure per scale, each as PNG and PDF, `results.md` and `results.json`.
@@ -19,7 +9,6 @@ How curves are binned and intervals computed: docs/pipeline-report.md.
 
 from __future__ import annotations
 
-import dataclasses
 import json
 import math
 import os
@@ -29,331 +18,39 @@ from typing import Any
 
 import numpy as np
 
-from samarl.experiments.stats import Summary, mean_ci
+from samarl.experiments import aggregate
+from samarl.experiments.stats import INTERVAL_NOTE, Summary, interval
+from samarl.experiments.sweep_reader import (
+    CONDITIONS,
+    PAPER_SCALES,
+    ReportError,
+    Run,
+    Sweep,
+    load_sweep,
+    preset_order,
+)
+from samarl.experiments.report_cells import (
+    DECIMALS,
+    HEADLINE_SCENARIOS,
+    HEADLINE_SEEDS,
+    LAST_SHARE,
+    METRICS,
+    MIN_SEEDS,
+    SEED_GOAL,
+    SMOOTH_BINS,
+    Cell,
+    bin_width,
+    binned,
+    convergence_curve,
+    reference_cell,
+    reference_order,
+    seed_goal,
+    seed_shortfalls,
+    smoothed,
+    table_rows,
+)
 from samarl.viz import figures
-from samarl.viz.figures import Bar, Curve, Panel
-
-PAPER_SCALES = ("4v2", "6v3", "12v4")
-CONDITIONS = ("calm", "interfered")
-REFERENCE_DIR = "_reference"
-TARGET_BINS = 100  # the convergence grid has about this many bins over the longest run of a panel
-SMOOTH_BINS = 5  # centred moving average over this many bins
-MIN_SEEDS = 2  # a convergence curve with an interval needs at least this many seeds in a bin
-LAST_SHARE = 0.1  # "final training return": the mean over each seed's last 10 % of episodes
-
-# (key in MetricTracker.summarize, column title, decimals in the tables)
-METRICS = (
-    ("accuracy", "tracking accuracy", 3),
-    ("coverage", "target coverage", 3),
-    ("distance_error_m", "distance error [m]", 1),
-    ("min_spacing_m", "min spacing [m]", 1),
-    ("collisions", "collisions / episode", 2),
-    ("delivery_ratio", "beacon delivery ratio", 3),
-    ("bits_per_auv_s", "bits / AUV / s", 1),
-)
-DECIMALS = {key: d for key, _, d in METRICS} | {"return": 2}
-
-
-class ReportError(ValueError):
-    """A sweep directory that cannot be reported: the message names the path and what was expected."""
-
-
-# ------------------------------------------------------------------------------ reading
-
-
-@dataclasses.dataclass
-class Run:
-    algorithm: str
-    preset: str
-    seed: int
-    path: Path
-    meta: dict[str, Any]  # run.json
-    scenario: dict[str, Any]  # scenario.json
-    returns: np.ndarray  # [episodes] training episode returns in episode order
-    final: dict[str, Any] | None  # eval_final.json; None while the run is incomplete
-    wall_seconds: float | None = None  # from DIR/sweep.json where its entry of the run records "seconds"
-
-
-@dataclasses.dataclass
-class Reference:
-    policy: str
-    preset: str
-    path: Path
-    final: dict[str, Any]
-
-
-@dataclasses.dataclass
-class Sweep:
-    root: Path
-    runs: list[Run]
-    references: list[Reference]
-
-    def algorithms(self) -> list[str]:
-        return figures.algorithm_order({r.algorithm for r in self.runs})
-
-    def presets(self) -> list[str]:
-        return preset_order({r.preset for r in self.runs} | {r.preset for r in self.references})
-
-    def cell(self, algorithm: str, preset: str) -> list[Run]:
-        return sorted((r for r in self.runs if r.algorithm == algorithm and r.preset == preset), key=lambda r: r.seed)
-
-    def cells(self):
-        """(preset, algorithm, runs by seed) for every pair that has runs, presets first."""
-        for preset in self.presets():
-            for algo in self.algorithms():
-                runs = self.cell(algo, preset)
-                if runs:
-                    yield preset, algo, runs
-
-
-def normalize_preset(name: str) -> str:
-    """A bare scale ('4v2') means '4v2-calm', as everywhere else in samarl."""
-    return name if "-" in name else f"{name}-calm"
-
-
-def preset_order(names) -> list[str]:
-    """The paper's six scenarios (calm row, then interfered), then any others by name."""
-    paper = [f"{s}-{c}" for c in CONDITIONS for s in PAPER_SCALES]
-    return [p for p in paper if p in names] + sorted(set(names) - set(paper))
-
-
-def _read_json(path: Path, expected: str) -> Any:
-    try:
-        return json.loads(path.read_text())
-    except FileNotFoundError:
-        raise ReportError(f"{path}: missing; expected {expected}") from None
-    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
-        raise ReportError(f"{path}: not valid JSON ({exc}); expected {expected}") from None
-
-
-def _read_episodes(path: Path) -> np.ndarray:
-    """Training episode returns in episode order; no file yet means no finished episode yet. An
-    unterminated last line is a write in progress and is left out; any other bad line is an error."""
-    if not path.exists():
-        return np.zeros(0)
-    text = path.read_text()
-    lines = text.split("\n")
-    if lines and not text.endswith("\n"):
-        lines = lines[:-1]
-    records = []
-    for k, line in enumerate(lines, start=1):
-        if not line.strip():
-            continue
-        try:
-            rec = json.loads(line)
-            records.append((int(rec["episode"]), float(rec["return"])))
-        except (json.JSONDecodeError, KeyError, TypeError, ValueError):
-            raise ReportError(
-                f"{path} line {k}: expected a JSON object with numeric 'episode' and 'return', got {line[:80]!r}"
-            ) from None
-    records.sort()
-    return np.array([ret for _, ret in records], dtype=float)
-
-
-FINAL_FORMAT = (
-    '{"episodes": E, "seed": s, "checkpoint_env_steps": n, "metrics": {name: [E floats]}, '
-    '"summary": {...}} with metrics.accuracy'
-)
-
-
-def _validate_final(path: Path, data: Any) -> dict[str, Any]:
-    expected = FINAL_FORMAT
-    if not isinstance(data, dict) or not isinstance(data.get("metrics"), dict):
-        raise ReportError(f"{path}: expected {expected}")
-    for name, values in data["metrics"].items():
-        if (
-            not isinstance(values, list)
-            or not values
-            or not all(isinstance(v, (int, float)) or v is None for v in values)
-        ):
-            raise ReportError(f"{path}: metrics.{name} must be a non-empty list of numbers; expected {expected}")
-        if "episodes" in data and len(values) != data["episodes"]:
-            raise ReportError(f"{path}: metrics.{name} has {len(values)} values for episodes={data['episodes']}")
-    if "accuracy" not in data["metrics"]:
-        raise ReportError(f"{path}: metrics.accuracy is missing; expected {expected}")
-    return data
-
-
-def _load_run(algorithm: str, preset_dir: Path, seed: int, path: Path) -> Run:
-    meta = _read_json(path / "run.json", "the run's metadata written by the trainer")
-    if not isinstance(meta, dict):
-        raise ReportError(f"{path / 'run.json'}: expected a JSON object")
-    if meta.get("algorithm", algorithm) != algorithm:
-        raise ReportError(
-            f"{path / 'run.json'}: algorithm {meta['algorithm']!r} does not match its folder {algorithm!r}"
-        )
-    preset = normalize_preset(preset_dir.name)
-    if "preset" in meta and normalize_preset(str(meta["preset"])) != preset:
-        raise ReportError(
-            f"{path / 'run.json'}: preset {meta['preset']!r} does not match its folder {preset_dir.name!r}"
-        )
-    scenario = _read_json(path / "scenario.json", "the resolved scenario configuration")
-    final_path = path / "eval_final.json"
-    final = _validate_final(final_path, _read_json(final_path, FINAL_FORMAT)) if final_path.exists() else None
-    return Run(algorithm, preset, seed, path, meta, scenario, _read_episodes(path / "episodes.jsonl"), final)
-
-
-def _subdirs(path: Path) -> list[Path]:
-    return sorted(p for p in path.iterdir() if p.is_dir() and not p.name.startswith("."))
-
-
-def _sweep_seconds(root: Path) -> dict[str, float]:
-    """{run path relative to root: wall seconds} from the sweep's own record, DIR/sweep.json
-    (`runs`: [{"path", "seconds", ...}]), for the runs whose entry has "seconds"."""
-    path = root / "sweep.json"
-    if not path.exists():
-        return {}
-    data = _read_json(path, 'the sweep record {"grid": ..., "runs": [{"path": ..., ...}]}')
-    runs = data.get("runs") if isinstance(data, dict) else None
-    if not isinstance(runs, list):
-        raise ReportError(f"{path}: expected an object with a list 'runs'")
-    return {
-        Path(e["path"]).as_posix(): float(e["seconds"])
-        for e in runs
-        if isinstance(e, dict) and isinstance(e.get("path"), str) and isinstance(e.get("seconds"), (int, float))
-    }
-
-
-def load_sweep(root: str | os.PathLike, skip: str | os.PathLike | None = None) -> Sweep:
-    """Read every run under `root` (`skip`: a folder to leave out, the report's own output)."""
-    root = Path(root)
-    layout = "DIR/ALGO/PRESET/seedS/ holding run.json, scenario.json and episodes.jsonl"
-    if not root.is_dir():
-        raise ReportError(f"{root}: not a directory; expected a sweep directory {layout}")
-    skip = Path(skip).resolve() if skip is not None else None
-    runs: list[Run] = []
-    for algo_dir in _subdirs(root):
-        if algo_dir.name.startswith("_") or algo_dir.resolve() == skip:
-            continue
-        for preset_dir in _subdirs(algo_dir):
-            for seed_dir in _subdirs(preset_dir):
-                m = re.fullmatch(r"seed(\d+)", seed_dir.name)
-                if m:
-                    runs.append(_load_run(algo_dir.name, preset_dir, int(m[1]), seed_dir))
-    if not runs:
-        raise ReportError(f"{root}: no training runs found; expected {layout}")
-    for run, seconds in _sweep_seconds(root).items():
-        for r in runs:
-            if r.path.relative_to(root).as_posix() == run:
-                r.wall_seconds = seconds
-    references: list[Reference] = []
-    ref_root = root / REFERENCE_DIR
-    if ref_root.is_dir():
-        for policy_dir in _subdirs(ref_root):
-            for preset_dir in _subdirs(policy_dir):
-                path = preset_dir / "eval_final.json"
-                if path.exists():
-                    final = _validate_final(path, _read_json(path, FINAL_FORMAT))
-                    references.append(Reference(policy_dir.name, normalize_preset(preset_dir.name), path, final))
-    return Sweep(root, runs, references)
-
-
-# ------------------------------------------------------------------------------ numbers
-
-
-def _finite_mean(values) -> float:
-    x = np.asarray([np.nan if v is None else v for v in values], dtype=float)
-    x = x[np.isfinite(x)]
-    return float(x.mean()) if len(x) else float("nan")
-
-
-def per_seed(runs: list[Run], metric: str) -> list[float]:
-    """One value per complete seed: the mean over its final-evaluation episodes."""
-    return [
-        _finite_mean(r.final["metrics"][metric]) for r in runs if r.final is not None and metric in r.final["metrics"]
-    ]
-
-
-@dataclasses.dataclass(frozen=True)
-class Cell:
-    """A metric of one policy on one scenario: mean and 95 % t-interval over `over`."""
-
-    summary: Summary
-    over: str  # "seeds" (algorithms) or "episodes" (references: a single evaluation)
-    values: list[float]  # the per-seed (or per-episode) values the summary is of
-
-    @property
-    def bar(self) -> Bar:
-        return Bar(self.summary.mean, self.summary.low, self.summary.high)
-
-
-def algorithm_cell(sweep: Sweep, algorithm: str, preset: str, metric: str) -> Cell | None:
-    values = per_seed(sweep.cell(algorithm, preset), metric)
-    return Cell(mean_ci(values), "seeds", values) if values else None
-
-
-def reference_cell(sweep: Sweep, policy: str, preset: str, metric: str) -> Cell | None:
-    for ref in sweep.references:
-        if ref.policy == policy and ref.preset == preset and metric in ref.final["metrics"]:
-            values = [float("nan") if v is None else float(v) for v in ref.final["metrics"][metric]]
-            return Cell(mean_ci(values), "episodes", values)
-    return None
-
-
-def reference_order(sweep: Sweep) -> list[str]:
-    """scripted, random, then any other reference policy by name."""
-    names = {r.policy for r in sweep.references}
-    known = [n for n in figures.REFERENCE_LABELS if n in names]
-    return known + sorted(names - set(known))
-
-
-def table_rows(sweep: Sweep, metric: str) -> list[tuple[str, str, Cell]]:
-    """(scenario, policy, cell) for every algorithm and reference with a value, in report order."""
-    policies = reference_order(sweep)
-    rows = []
-    for preset in sweep.presets():
-        for algo in sweep.algorithms():
-            cell = algorithm_cell(sweep, algo, preset, metric)
-            if cell is not None:
-                rows.append((preset, algo, cell))
-        for policy in policies:
-            cell = reference_cell(sweep, policy, preset, metric)
-            if cell is not None:
-                rows.append((preset, policy, cell))
-    return rows
-
-
-def bin_width(max_episodes: int) -> int:
-    return max(1, math.ceil(max_episodes / TARGET_BINS))
-
-
-def binned(returns: np.ndarray, width: int) -> np.ndarray:
-    """Mean return of each full bin of `width` consecutive episodes ([len // width])."""
-    k = len(returns) // width
-    return returns[: k * width].reshape(k, width).mean(axis=1)
-
-
-def smoothed(y: np.ndarray, window: int = SMOOTH_BINS) -> np.ndarray:
-    """Centred moving average; near the ends the window shrinks to the bins that exist."""
-    if len(y) == 0:
-        return y
-    h = window // 2
-    c = np.concatenate([[0.0], np.cumsum(y)])
-    k = np.arange(len(y))
-    lo, hi = np.maximum(k - h, 0), np.minimum(k + h + 1, len(y))
-    return (c[hi] - c[lo]) / (hi - lo)
-
-
-def convergence_curve(seed_returns: list[np.ndarray], width: int) -> Curve | None:
-    """Bin and smooth each seed, then mean and 95 % t-interval over seeds per bin. The curve ends
-    at the last bin that at least MIN_SEEDS seeds reach; a single seed gives its own line, no band."""
-    per = [smoothed(binned(r, width)) for r in seed_returns]
-    per = [p for p in per if len(p)]
-    if not per:
-        return None
-    if len(per) == 1:
-        x = (np.arange(len(per[0])) + 0.5) * width
-        return Curve(x, per[0], per[0], per[0], 1)
-    n_bins = sorted((len(p) for p in per), reverse=True)[MIN_SEEDS - 1]
-    summaries = [mean_ci([p[k] for p in per if len(p) > k]) for k in range(n_bins)]
-    x = (np.arange(n_bins) + 0.5) * width
-    return Curve(
-        x,
-        np.array([s.mean for s in summaries]),
-        np.array([s.low for s in summaries]),
-        np.array([s.high for s in summaries]),
-        len(per),
-    )
+from samarl.viz.figures import Bar, Panel
 
 
 def _scale_title(preset: str) -> str:
@@ -501,10 +198,20 @@ def write_snapshot(scene, stem: Path) -> list[Path]:
 
 CONVERGENCE_CAPTION = (
     "Line: mean over seeds of the training episode return (summed over steps, averaged over AUVs). "
-    "Band: 95 % Student-t interval over seeds. Episodes are averaged in bins (width in each panel) and "
+    "Band: 95 % percentile-bootstrap interval over seeds. Episodes are averaged in bins (width in each panel) and "
     f"smoothed with a centred moving average over {SMOOTH_BINS} bins; a curve ends where fewer than "
     f"{MIN_SEEDS} seeds have data; dashed: a single seed (no interval)."
 )
+
+
+def _panel_grid(presets: list[str]) -> list[list[str]]:
+    """Rows of conditions × columns of scales, only those with a preset in `presets` (a cell
+    inside the grid without runs still gets its panel, saying so)."""
+    split = [p.partition("-") for p in presets]
+    scales = list(dict.fromkeys(s for s, _, _ in split))
+    conditions = [c for c in CONDITIONS if any(k == c for _, _, k in split)]
+    conditions += sorted({k for _, _, k in split} - set(conditions))
+    return [[f"{s}-{c}" for s in scales] for c in conditions]
 
 
 def write_report(root: str | os.PathLike, out: str | os.PathLike | None = None) -> dict[str, list[Path]]:
@@ -517,20 +224,17 @@ def write_report(root: str | os.PathLike, out: str | os.PathLike | None = None) 
     written: dict[str, list[Path]] = {}
     notes: list[str] = []
 
-    # (a) convergence: the paper's six panels, presets beyond them in a second figure
-    paper_rows = [[f"{s}-{c}" for s in PAPER_SCALES] for c in CONDITIONS]
-    written["convergence"] = figures.plot_convergence(
-        convergence_panels(sweep, paper_rows), out / "convergence", CONVERGENCE_CAPTION
-    )
-    beyond = [
-        p for p in preset_order({r.preset for r in sweep.runs}) if p not in {q for row in paper_rows for q in row}
-    ]
-    if beyond:
-        scales = list(dict.fromkeys(p.partition("-")[0] for p in beyond))
-        rows = [[f"{s}-{c}" for s in scales] for c in CONDITIONS]
-        written["convergence_beyond"] = figures.plot_convergence(
-            convergence_panels(sweep, rows), out / "convergence_beyond", CONVERGENCE_CAPTION
-        )
+    # (a) convergence: the paper's scenarios (calm row, interfered row) that the sweep ran, then
+    # the presets beyond them in a second figure; a scale or condition without runs gets no panel
+    ran = {r.preset for r in sweep.runs}
+    paper = [f"{s}-{c}" for c in CONDITIONS for s in PAPER_SCALES]
+    for key, names in (
+        ("convergence", paper),
+        ("convergence_beyond", [p for p in preset_order(ran) if p not in paper]),
+    ):
+        rows = _panel_grid([p for p in names if p in ran])
+        if rows:
+            written[key] = figures.plot_convergence(convergence_panels(sweep, rows), out / key, CONVERGENCE_CAPTION)
 
     # (b) tracking accuracy as a circular bar chart; (c) communication
     def by_scenario(metric: str) -> dict[str, dict[str, Bar]]:
@@ -540,8 +244,8 @@ def write_report(root: str | os.PathLike, out: str | os.PathLike | None = None) 
         return values
 
     interval_note = (
-        "Whiskers: 95 % t-interval over seeds (algorithms; each seed's value is the mean over its "
-        "final-evaluation episodes) or over episodes (hatched references)."
+        "Whiskers: 95 % bootstrap interval over seeds (algorithms; each seed's value is the mean over its "
+        "final-evaluation episodes) or over episodes (hatched references), inside the quantity's range."
     )
     accuracy = by_scenario("accuracy")
     if accuracy:
@@ -557,6 +261,14 @@ def write_report(root: str | os.PathLike, out: str | os.PathLike | None = None) 
     comm = [(name, v) for name, v in comm if v]
     if comm:
         written["communication"] = figures.plot_grouped_bars(comm, out / "communication", interval_note)
+    agg = aggregate.across_scenarios(sweep)
+    if agg is not None:
+        written["performance_profile"] = figures.plot_performance_profiles(
+            aggregate.PROFILE_THRESHOLDS,
+            agg.profiles,
+            out / "performance_profile",
+            f"Over {', '.join(agg.scenarios)}; band: 95 % stratified-bootstrap interval.",
+        )
 
     # (d) 3-D snapshots, one per scale
     scales = list(dict.fromkeys(p.partition("-")[0] for p in preset_order({r.preset for r in sweep.runs})))
@@ -581,13 +293,13 @@ def write_report(root: str | os.PathLike, out: str | os.PathLike | None = None) 
     # (e) results.md and results.json
     from samarl.experiments.runs import write_text_atomic
 
-    md = _results_markdown(sweep, written, notes, snapshot_lines)
+    md = _results_markdown(sweep, written, notes, snapshot_lines, agg)
     written["results.md"] = [write_text_atomic(out / "results.md", md)]
-    written["results.json"] = [write_text_atomic(out / "results.json", json.dumps(_results_json(sweep), indent=1))]
+    written["results.json"] = [write_text_atomic(out / "results.json", json.dumps(_results_json(sweep, agg), indent=1))]
     return written
 
 
-def _results_json(sweep: Sweep) -> dict[str, Any]:
+def _results_json(sweep: Sweep, agg: aggregate.Aggregate | None = None) -> dict[str, Any]:
     out: dict[str, Any] = {}
     for metric in [m for m, _, _ in METRICS] + ["return"]:
         for preset, name, cell in table_rows(sweep, metric):
@@ -598,9 +310,26 @@ def _results_json(sweep: Sweep) -> dict[str, Any]:
                 "high": _json_number(s.high),
                 "n": s.n,
                 "over": cell.over,
+                "seeds": s.n if cell.over == "seeds" else None,
+                "seed_goal": seed_goal(preset) if cell.over == "seeds" else None,
                 "values": [_json_number(v) for v in cell.values],
             }
-    return {"scenarios": out}
+    result: dict[str, Any] = {"scenarios": out}
+    if agg is not None:
+        result["across_scenarios"] = {
+            "metric": agg.metric,
+            "scenarios": agg.scenarios,
+            "algorithms": {
+                a: {
+                    "seeds": agg.seeds[a],
+                    "iqm": [_json_number(v) for v in agg.iqm[a]],
+                    "mean": [_json_number(v) for v in agg.mean[a]],
+                    "p_samarl_better": [_json_number(v) for v in agg.improvement[a]] if a in agg.improvement else None,
+                }
+                for a in agg.iqm
+            },
+        }
+    return result
 
 
 def _setup_table(sweep: Sweep) -> str:
@@ -639,14 +368,20 @@ def _setup_table(sweep: Sweep) -> str:
     return _markdown_table(header, rows)
 
 
-def _results_markdown(sweep: Sweep, written: dict[str, list[Path]], notes: list[str], snapshot_lines: list[str]) -> str:
+def _results_markdown(
+    sweep: Sweep,
+    written: dict[str, list[Path]],
+    notes: list[str],
+    snapshot_lines: list[str],
+    agg: aggregate.Aggregate | None = None,
+) -> str:
     acc_decimals = DECIMALS["accuracy"]
     lines = [
         f"# Results: sweep `{sweep.root.name}`",
         "",
         "Written by `samarl report` from the run directories of the sweep; every number below is read from "
-        "their files (run.json, scenario.json, episodes.jsonl, eval_final.json). Intervals are 95 % Student-t "
-        "intervals of the mean: over seeds for the algorithms (the value of a seed is the mean over its "
+        "their files (run.json, scenario.json, episodes.jsonl, eval_final.json). Intervals: the "
+        f"{INTERVAL_NOTE}; over seeds for the algorithms (the value of a seed is the mean over its "
         "final-evaluation episodes), over episodes for the references, which are a single evaluation. "
         "n is the number of seeds or episodes; with n = 1 there is no interval (—).",
         "",
@@ -668,11 +403,21 @@ def _results_markdown(sweep: Sweep, written: dict[str, list[Path]], notes: list[
         ]
     if sweep.references:
         presets, policies = sweep.presets(), reference_order(sweep)
-        refs = sorted(sweep.references, key=lambda r: (presets.index(r.preset), policies.index(r.policy)))
+        described = []
+        for preset in presets:
+            for policy in policies:
+                refs = [r for r in sweep.references if r.policy == policy and r.preset == preset]
+                if refs:
+                    episodes = _span([len(r.final["metrics"]["accuracy"]) for r in refs])
+                    seeds = [r.seed for r in refs if r.seed is not None]
+                    where = f"{len(seeds)} seeds' worlds × {episodes} episodes" if seeds else f"{episodes} episodes"
+                    described.append(f"{policy} on {preset} ({where})")
+        lines += ["References: " + ", ".join(described) + ".", ""]
+    short = seed_shortfalls(sweep)
+    if short:
         lines += [
-            "References: "
-            + ", ".join(f"{r.policy} on {r.preset} ({len(r.final['metrics']['accuracy'])} episodes)" for r in refs)
-            + ".",
+            f"Seeds: every cell should have {SEED_GOAL} complete seeds and the headline scenarios "
+            f"({', '.join(HEADLINE_SCENARIOS)}) {HEADLINE_SEEDS}; short of that: " + "; ".join(short) + ".",
             "",
         ]
     for note in notes:
@@ -685,6 +430,8 @@ def _results_markdown(sweep: Sweep, written: dict[str, list[Path]], notes: list[
         "convergence_beyond": "Convergence on the scenarios beyond the paper's six, drawn the same way.",
         "accuracy_polar": "Tracking accuracy per algorithm and scenario as a circular bar chart (the table below "
         "has the numbers); radial whiskers: 95 % interval.",
+        "performance_profile": "Performance profiles across scenarios: the share of seeds × scenarios whose "
+        "accuracy is above each threshold (section Across scenarios).",
         "communication": "Beacon delivery ratio and bits per AUV per second per algorithm and scenario; error "
         "bars: 95 % interval.",
     }
@@ -710,6 +457,9 @@ def _results_markdown(sweep: Sweep, written: dict[str, list[Path]], notes: list[
         else "No final evaluation yet.",
         "",
     ]
+
+    if agg is not None:
+        lines += ["## Across scenarios", "", *aggregate.markdown(agg, figures.label), ""]
 
     lines += [
         "## Other metrics",
@@ -752,7 +502,7 @@ def _results_markdown(sweep: Sweep, written: dict[str, list[Path]], notes: list[
                 for r in runs
                 if len(r.returns)
             ]
-            train_cell = Cell(mean_ci(tails), "seeds", tails) if tails else None
+            train_cell = Cell(interval(tails, "return"), "seeds", tails) if tails else None
             ec = eval_ret.get((preset, algo))
             rows.append(
                 [

@@ -34,7 +34,6 @@ continues where it stopped; OUT/robustness.json holds every number and OUT/robus
 from __future__ import annotations
 
 import dataclasses
-import math
 import multiprocessing
 import os
 import re
@@ -44,6 +43,7 @@ from typing import Any, Sequence
 import numpy as np
 
 from samarl.env.config import ConfigError, ScenarioConfig, load_config
+from samarl.experiments.stats import METRIC_BOUNDS
 
 # Goals the table checks (docs/results/robustness.md says why these).
 UNIFORM_LOSS_GOAL = (0.3, 0.10)  # at 30 % uniform loss, at most 10 accuracy points lost
@@ -205,14 +205,15 @@ def evaluate_condition(job: dict[str, Any]) -> dict[str, Any]:
 
 # ---------------------------------------------------------------------------- the table
 
-BOUNDS = {
-    "accuracy": (0.0, 1.0),
-    "live_accuracy": (0.0, 1.0),
-    "delivery_ratio": (0.0, 1.0),
-    "distance_error_m": (0.0, math.inf),
-    "collisions": (0.0, math.inf),
-    "head_recovery_cycles": (0.0, math.inf),
-}
+TABLE_METRICS = (
+    "accuracy",
+    "live_accuracy",
+    "delivery_ratio",
+    "distance_error_m",
+    "collisions",
+    "head_recovery_cycles",
+)
+"""The metrics of each row; their ranges are stats.METRIC_BOUNDS."""
 
 
 def _summary(values: Sequence[float], low: float, high: float) -> dict[str, Any]:
@@ -233,7 +234,8 @@ def summarise(per_seed: dict[int, dict[str, dict[str, list[float]]]], conds: Seq
     out: dict[str, Any] = {}
     for cond in conds:
         row: dict[str, Any] = {}
-        for metric, (low, high) in BOUNDS.items():
+        for metric in TABLE_METRICS:
+            low, high = METRIC_BOUNDS[metric]
             values = [seed_mean[s][cond.key][metric] for s in seed_mean if metric in seed_mean[s][cond.key]]
             if values:
                 row[metric] = _summary(values, low, high)

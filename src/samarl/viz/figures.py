@@ -243,9 +243,25 @@ def plot_polar_bars(values: dict[str, dict[str, Bar]], stem, title: str, caption
                 lw=2.5,
                 solid_capstyle="butt",
             )
+            top = bar.mean
             if _finite_interval(bar):
                 lo, hi = max(bar.low, 0.0), min(bar.high, 1.0)
                 ax.plot([theta, theta], [hole + lo, hole + hi], color="black", lw=0.9)
+                top = max(top, hi)
+            # the value itself, outside the bar and its whisker, read along the radius
+            degrees = 90.0 - math.degrees(theta)
+            flip = -90.0 < degrees % 360.0 - 180.0 < 90.0  # on the left half: turned to read left to right
+            ax.text(
+                theta,
+                hole + top + 0.03,
+                f"{bar.mean:.2f}",
+                rotation=degrees + (180.0 if flip else 0.0),
+                rotation_mode="anchor",
+                ha="right" if flip else "left",
+                va="center",
+                fontsize=6.5,
+                color="0.15",
+            )
         ax.text(s * sector + sector / 2, hole + 1.17, scenario, ha="center", va="center", fontsize=10.5)
         ax.plot([s * sector, s * sector], [hole, hole + 1.02], color="0.6", lw=0.8)
     ax.set_ylim(0, hole + 1.25)
@@ -313,4 +329,31 @@ def plot_grouped_bars(panels: list[tuple[str, dict[str, dict[str, Bar]]]], stem,
         ax.set_axisbelow(True)
     fig.tight_layout()
     _legend_and_caption(fig, _patches(names, col), caption, ncol=min(len(names), 5))
+    return save_figure(fig, stem)
+
+
+# ------------------------------------------------------------------------------ across scenarios
+
+
+def plot_performance_profiles(
+    thresholds: np.ndarray, profiles: dict[str, tuple[np.ndarray, np.ndarray, np.ndarray]], stem, caption: str = ""
+) -> list[Path]:
+    """rliable's performance profile: per algorithm, the share of seeds × scenarios whose
+    accuracy is above each threshold (line), with its 95 % interval (band)."""
+    names = algorithm_order(set(profiles))
+    col = colors(names)
+    fig, ax = plt.subplots(figsize=(6.4, 4.4))
+    for name in names:
+        point, low, high = profiles[name]
+        ax.plot(thresholds, point, color=col[name], lw=1.8, zorder=3 if name == "samarl" else 2)
+        if np.isfinite(low).all() and np.isfinite(high).all():
+            ax.fill_between(thresholds, low, high, color=col[name], alpha=0.15, lw=0)
+    ax.set_xlabel("tracking accuracy τ")
+    ax.set_ylabel("share of seeds × scenarios with accuracy > τ")
+    ax.set_xlim(0, 1)
+    ax.set_ylim(0, 1.02)
+    ax.grid(alpha=0.3)
+    fig.tight_layout()
+    handles = [matplotlib.lines.Line2D([], [], color=col[n], lw=2, label=label(n)) for n in names]
+    _legend_and_caption(fig, handles, caption, ncol=min(len(handles), 4))
     return save_figure(fig, stem)

@@ -4,7 +4,10 @@ its own random generator, an update counter, and checkpointing by attribute name
 `OffPolicyAlgorithm` adds the replay buffer: `record` stores transitions (n-step ones with
 `n_step` > 1, through `NStepWindow`), `ready` says when there is a batch to learn from, `sample`
 draws one with the algorithm's generator, `bootstrap_discount` is the factor of the target's
-bootstrapped value.
+bootstrapped value. With `normalize_inputs` it keeps running statistics of observations and
+state (`RunningMeanStd`), updated by `record`, applied by `actor_obs` when acting and by
+`normalized` to each sampled batch (the buffer holds raw inputs, so every batch is normalised
+with the current statistics, as FastTD3 does).
 
 A subclass lists in `checkpointed` the attributes (modules, optimisers, normalisers: anything
 with state_dict / load_state_dict) that a checkpoint must hold; `state_dict` adds the
@@ -15,12 +18,14 @@ from __future__ import annotations
 
 import contextlib
 import copy
+import dataclasses
 from typing import Any, ClassVar, Iterable, Iterator
 
 import torch
 from torch import nn
 
 from samarl.algos.core.config import OffPolicyConfig
+from samarl.algos.core.normalization import RunningMeanStd
 from samarl.algos.core.replay import NStepWindow, ReplayBuffer, TransitionBatch, transition_fields
 from samarl.algos.core.seeding import derive_seed, make_generator
 from samarl.configbase import StrictModel
@@ -77,8 +82,35 @@ class OffPolicyAlgorithm(AlgorithmBase):
         super().__init__(spec, config, device=device, seed=seed)
         self.buffer = ReplayBuffer(spec, config.buffer_size, self.device)
         self.window = NStepWindow(config.n_step, config.gamma) if config.n_step > 1 else None
+        self.input_norm = (
+            nn.ModuleDict({"obs": RunningMeanStd(spec.obs_dim), "state": RunningMeanStd(spec.state_dim)}).to(
+                self.device
+            )
+            if config.normalize_inputs
+            else None
+        )
+
+    def actor_obs(self, obs: torch.Tensor) -> torch.Tensor:
+        """obs [B, N, O] as the networks see it: normalised with `normalize_inputs`, else as is."""
+        return obs if self.input_norm is None else self.input_norm["obs"].normalize(obs)
+
+    def normalized(self, batch: TransitionBatch) -> TransitionBatch:
+        """The batch's observations and states normalised with the current statistics."""
+        if self.input_norm is None:
+            return batch
+        obs, state = self.input_norm["obs"].normalize, self.input_norm["state"].normalize
+        return dataclasses.replace(
+            batch,
+            obs=obs(batch.obs),
+            next_obs=obs(batch.next_obs),
+            state=state(batch.state),
+            next_state=state(batch.next_state),
+        )
 
     def record(self, before: StepResult, actions: torch.Tensor, after: StepResult) -> None:
+        if self.input_norm is not None:
+            self.input_norm["obs"].update(before.obs.to(self.device))
+            self.input_norm["state"].update(before.state.to(self.device))
         if self.window is None:
             self.buffer.add(before, actions, after)
             return
@@ -99,12 +131,14 @@ class OffPolicyAlgorithm(AlgorithmBase):
         return len(self.buffer) >= self.config.batch_size
 
     def sample(self) -> TransitionBatch:
-        return self.buffer.sample(self.config.batch_size, self.generator)
+        return self.normalized(self.buffer.sample(self.config.batch_size, self.generator))
 
     def state_dict(self) -> dict[str, Any]:
         out = {**super().state_dict(), "replay": self.buffer.state_dict()}
         if self.window is not None:
             out["n_step_window"] = self.window.state_dict()
+        if self.input_norm is not None:
+            out["input_norm"] = copy.deepcopy(self.input_norm.state_dict())
         return out
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
@@ -112,6 +146,8 @@ class OffPolicyAlgorithm(AlgorithmBase):
         self.buffer.load_state_dict(state["replay"])
         if self.window is not None:
             self.window.load_state_dict(state["n_step_window"], self.device)
+        if self.input_norm is not None:
+            self.input_norm.load_state_dict(copy.deepcopy(state["input_norm"]))
 
 
 def optimizer_step(

@@ -61,3 +61,8 @@ class OffPolicyConfig(StrictModel):
         description="rewards summed before the critic's target bootstraps "
         "(n-step returns, uncorrected; 1 = one-step TD)",
     )
+    normalize_inputs: bool = Field(
+        False,
+        description="running mean/std normalisation of observations and state: the statistics "
+        "grow with every recorded transition and apply when acting and to every sampled batch",
+    )

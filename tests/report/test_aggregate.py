@@ -1,0 +1,96 @@
+"""The across-scenarios section of the report: which runs take part, and that its numbers are
+rliable's definitions (samarl.experiments.stats) of the per-seed accuracies."""
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from samarl.experiments import aggregate
+from samarl.experiments import report as rep
+from samarl.experiments.report_cells import seed_shortfalls
+from samarl.experiments.stats import iqm, probability_of_improvement
+from samarl.experiments.sweep_reader import Run, Sweep
+
+
+def _run(algo: str, preset: str, seed: int, accuracy: list[float] | None) -> Run:
+    final = None if accuracy is None else {"episodes": len(accuracy), "metrics": {"accuracy": accuracy}}
+    return Run(algo, preset, seed, Path(f"/{algo}/{preset}/seed{seed}"), {}, {}, np.zeros(0), final)
+
+
+def _sweep() -> Sweep:
+    rng = np.random.default_rng(0)
+    runs = []
+    for preset in ("4v2-calm", "12v4-calm"):
+        for seed in range(3):
+            runs.append(_run("samarl", preset, seed, list(rng.uniform(0.7, 1.0, 4))))
+        for seed in range(2):
+            runs.append(_run("mappo", preset, seed, list(rng.uniform(0.3, 0.9, 4))))
+    runs.append(_run("mappo", "4v2-calm", 2, None))  # not complete: left out
+    runs.append(_run("samarl", "6v3-calm", 0, [0.5] * 4))  # a scenario MAPPO lacks: left out
+    return Sweep(Path("/sweep"), runs, [])
+
+
+def _matrix(sweep: Sweep, algo: str, seeds) -> np.ndarray:
+    presets = ["4v2-calm", "12v4-calm"]
+    by = {
+        (r.preset, r.seed): float(np.mean(r.final["metrics"]["accuracy"]))
+        for r in sweep.runs
+        if r.algorithm == algo and r.final
+    }
+    return np.array([[by[(p, s)] for p in presets] for s in seeds])
+
+
+def test_the_aggregate_is_over_the_scenarios_and_seeds_every_algorithm_has():
+    sweep = _sweep()
+    agg = aggregate.across_scenarios(sweep)
+    assert agg.scenarios == ["4v2-calm", "12v4-calm"]
+    assert agg.seeds == {"samarl": [0, 1, 2], "mappo": [0, 1]}
+    x, y = _matrix(sweep, "samarl", [0, 1, 2]), _matrix(sweep, "mappo", [0, 1])
+    assert agg.iqm["samarl"][0] == pytest.approx(iqm(x))
+    assert agg.mean["mappo"][0] == pytest.approx(y.mean())
+    point, low, high = agg.improvement["mappo"]
+    assert point == pytest.approx(probability_of_improvement(x, y)) and 0.0 <= low <= point <= high <= 1.0
+    assert "samarl" not in agg.improvement
+    profile = agg.profiles["samarl"][0]
+    assert profile[0] == 1.0 and (np.diff(profile) <= 0).all()
+
+
+def test_no_aggregate_without_a_scenario_every_algorithm_finished():
+    runs = [_run("samarl", "4v2-calm", 0, [0.9]), _run("mappo", "12v4-calm", 0, [0.4])]
+    assert aggregate.across_scenarios(Sweep(Path("/s"), runs, [])) is None
+
+
+def test_cells_short_of_their_seed_goal_are_named():
+    short = seed_shortfalls(_sweep())
+    # headline scenarios want 5 seeds, the others 3
+    assert "4v2-calm SA-MARL: 3 of 5" in short and "4v2-calm MAPPO: 2 of 5" in short
+    assert "6v3-calm SA-MARL: 1 of 3" in short
+
+
+def test_results_json_has_the_seed_counts_and_the_aggregate(report_dir):
+    results = json.loads((report_dir / "results.json").read_text())
+    for by_policy in results["scenarios"].values():
+        for name, metrics in by_policy.items():
+            cell = metrics["accuracy"]
+            if cell["over"] == "seeds":
+                assert cell["seeds"] == cell["n"] == len(cell["values"]) and cell["seed_goal"] in (3, 5)
+            else:
+                assert cell["seeds"] is None, name
+    across = results["across_scenarios"]
+    assert across["metric"] == "accuracy" and across["scenarios"]
+    for entry in across["algorithms"].values():
+        point, low, high = entry["iqm"]
+        assert 0.0 <= low <= point <= high <= 1.0
+
+
+def test_the_convergence_grid_holds_only_the_scales_and_conditions_that_ran():
+    assert rep._panel_grid(["4v2-calm", "4v2-interfered"]) == [["4v2-calm"], ["4v2-interfered"]]
+    assert rep._panel_grid(["4v2-calm", "12v4-calm"]) == [["4v2-calm", "12v4-calm"]]
+    # a scale that ran in one condition only still gets the other condition's panel, saying so
+    assert rep._panel_grid(["4v2-calm", "12v4-interfered"]) == [
+        ["4v2-calm", "12v4-calm"],
+        ["4v2-interfered", "12v4-interfered"],
+    ]
+    assert rep._panel_grid([]) == []
