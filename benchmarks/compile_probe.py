@@ -15,7 +15,7 @@ compiles, inside the running step, the pieces named by `--compile` (`PIECES`, ea
 graph at the step's fixed shapes; by default the two substeps, the observation, the reward and
 the global state; `tracker` adds the filter's four update functions), and times whole steps with
 the pieces eager and compiled in alternating blocks.
-docs/performance.md ("Tried and set aside: torch.compile") has the results.
+docs/performance-history.md ("Tried and set aside: torch.compile") has the results.
 """
 
 from __future__ import annotations

@@ -8,7 +8,7 @@ Timings on a shared machine move by ±20 % from run to run (docs/performance.md)
 change worth a millisecond; these counts do not move: for the same preset, batch, seed and
 steps they are the same on every run, so a change to the step can be judged by them exactly.
 At B = 1024 the step's operands are larger than a core's L2 cache, so its time follows the bytes
-(docs/performance.md, "Where a large batch spends its time").
+(docs/performance-history.md, "Since `325761c`: fewer bytes per step").
 
 Every aten operator the step runs is counted (a `TorchDispatchMode`), except those that only
 make a view. Its bytes are those of its tensor operands and results, each counted once at the

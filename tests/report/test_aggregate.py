@@ -94,3 +94,27 @@ def test_the_convergence_grid_holds_only_the_scales_and_conditions_that_ran():
         ["4v2-interfered", "12v4-interfered"],
     ]
     assert rep._panel_grid([]) == []
+
+
+def test_convergence_is_the_first_evaluation_at_eighty_percent_of_the_last():
+    from samarl.experiments.report_cells import convergence_cells, convergence_point
+
+    run = _run("samarl", "4v2-calm", 0, [0.9])
+    run.scenario = {"episode": {"max_steps": 400}}
+    run.curve = np.array([[1000.0, 0.1], [2000.0, 0.5], [3000.0, 0.75], [4000.0, 0.7], [5000.0, 0.9]])
+    assert convergence_point(run) == (3000.0, 7.5)  # 0.75 >= 0.8 * 0.9 = 0.72, first at 3,000 steps
+    run.curve = np.array([[1000.0, 0.0]])
+    assert convergence_point(run) is None  # nothing to converge to
+    other = _run("samarl", "4v2-calm", 1, [0.9])
+    other.scenario = {"episode": {"max_steps": 400}}
+    other.curve = np.array([[800.0, 0.6], [1600.0, 0.6]])
+    rows = convergence_cells(Sweep(Path("/s"), [run, other], []))
+    (preset, algo, steps, episodes, final) = rows[0]
+    assert (preset, algo) == ("4v2-calm", "samarl") and steps.values == [800.0] and episodes.values == [2.0]
+
+
+def test_the_report_reads_the_in_training_curve(sweep_dir):
+    sweep = rep.load_sweep(sweep_dir, skip=sweep_dir / "report")
+    for run in sweep.runs:
+        lines = [json.loads(x) for x in (run.path / "eval.jsonl").read_text().splitlines() if x.strip()]
+        np.testing.assert_allclose(run.curve, [[r["env_step"], r["accuracy_mean"]] for r in lines])

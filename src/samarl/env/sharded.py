@@ -27,7 +27,7 @@ stopped by `close()`, by leaving a `with` block, or when the object is garbage-c
 any `spawn` process, a script that builds one must do so under `if __name__ == "__main__":`.
 
 It can pay at large B only, and only where the cores scale and are free (docs/performance.md,
-"Results" and "Worker processes": on the Intel Xeon 2-core machine there, 0.97–1.56× and
+"Results", and docs/performance-history.md, "Worker processes": on the Intel Xeon 2-core machine there, 0.97–1.56× and
 1.14–1.40× one process's rate at 12v4, B = 1024, in runs with the second core free, a loss with a
 busy loop on that core; a loss at 4v2 at every B and at 12v4 with B <= 256, a gain at 48v16 from
 B = 256. On the AMD EPYC 2-core machine of 20 December: 1.07–1.46× over the ideal network and
@@ -58,7 +58,7 @@ _START_TIMEOUT_S = 300.0  # a worker imports torch and samarl and builds its sha
 # that blocks for the few milliseconds between two steps lets its core idle; polling through short
 # gaps keeps the cores busy, and blocking after this long keeps a worker from burning a core while
 # the caller does something else (a learner's update). The benchmark shows no gain from it beyond
-# its noise (docs/performance.md, "Worker processes"); 0 turns it off.
+# its noise (docs/performance-history.md, "Worker processes"); 0 turns it off.
 SPIN_S = 0.02
 
 

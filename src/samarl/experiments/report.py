@@ -38,8 +38,10 @@ from samarl.experiments.report_cells import (
     MIN_SEEDS,
     SEED_GOAL,
     SMOOTH_BINS,
+    CONVERGED_SHARE,
     Cell,
     bin_width,
+    convergence_cells,
     binned,
     convergence_curve,
     reference_cell,
@@ -460,6 +462,34 @@ def _results_markdown(
 
     if agg is not None:
         lines += ["## Across scenarios", "", *aggregate.markdown(agg, figures.label), ""]
+
+    conv = convergence_cells(sweep)
+    if conv:
+        lines += [
+            "## Convergence",
+            "",
+            f"When a run's in-training accuracy (deterministic policy, eval.jsonl) first reaches "
+            f"{CONVERGED_SHARE:.0%} of its last evaluation's: in environment steps (summed over the "
+            "training worlds) and in episodes, one episode being one world's episode of the preset's "
+            "length (env steps / steps per episode). Mean over seeds [95 % interval]; a curve is only "
+            "as fine as its evaluation interval.",
+            "",
+            _markdown_table(
+                ["scenario", "algorithm", "seeds", "env steps", "episodes", "last in-training accuracy"],
+                [
+                    [
+                        preset,
+                        figures.label(algo),
+                        str(steps.summary.n),
+                        _mean_interval(steps, 0),
+                        _mean_interval(episodes, 0),
+                        _mean_interval(final, DECIMALS["accuracy"]),
+                    ]
+                    for preset, algo, steps, episodes, final in conv
+                ],
+            ),
+            "",
+        ]
 
     lines += [
         "## Other metrics",

@@ -166,3 +166,44 @@ def seed_shortfalls(sweep: Sweep) -> list[str]:
         if complete < seed_goal(preset):
             out.append(f"{preset} {figures.label(algo)}: {complete} of {seed_goal(preset)}")
     return out
+
+
+CONVERGED_SHARE = 0.8
+"""A run has converged when its in-training accuracy first reaches this share of its last one."""
+
+
+def convergence_point(run: Run) -> tuple[float, float] | None:
+    """(env steps, episodes) at which the run's in-training accuracy (eval.jsonl) first reaches
+    CONVERGED_SHARE of its last evaluation's; an episode is one world's episode of
+    `episode.max_steps` steps, so episodes = env steps / max_steps. None without evaluations or
+    when the last accuracy is 0 (nothing to converge to)."""
+    if len(run.curve) == 0 or run.curve[-1, 1] <= 0.0:
+        return None
+    steps, accuracy = run.curve[:, 0], run.curve[:, 1]
+    first = steps[np.argmax(accuracy >= CONVERGED_SHARE * accuracy[-1])]
+    max_steps = run.scenario.get("episode", {}).get("max_steps") or math.nan
+    return float(first), float(first / max_steps)
+
+
+def convergence_cells(sweep: Sweep) -> list[tuple[str, str, Cell, Cell, Cell]]:
+    """(scenario, algorithm, env steps, episodes, final in-training accuracy) over seeds, for
+    every cell with a run that has evaluations."""
+    rows = []
+    for preset, algo, runs in sweep.cells():
+        points = [(convergence_point(r), r) for r in runs]
+        points = [(p, r) for p, r in points if p is not None]
+        if not points:
+            continue
+        steps = [p[0] for p, _ in points]
+        episodes = [p[1] for p, _ in points]
+        final = [float(r.curve[-1, 1]) for _, r in points]
+        rows.append(
+            (
+                preset,
+                algo,
+                Cell(interval(steps, "env_steps"), "seeds", steps),
+                Cell(interval(episodes, "episodes"), "seeds", episodes),
+                Cell(interval(final, "accuracy"), "seeds", final),
+            )
+        )
+    return rows

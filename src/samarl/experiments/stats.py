@@ -38,6 +38,8 @@ METRIC_BOUNDS: dict[str, tuple[float, float]] = {
     "collisions": (0.0, math.inf),
     "bits_per_auv_s": (0.0, math.inf),
     "head_recovery_cycles": (0.0, math.inf),
+    "env_steps": (0.0, math.inf),
+    "episodes": (0.0, math.inf),
 }
 """The range of each metric; a metric not listed (the return) is unbounded."""
 

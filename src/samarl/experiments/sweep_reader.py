@@ -5,6 +5,7 @@ Layout read (every number in the report comes from these files):
     DIR/ALGO/PRESET/seedS/run.json           trainer config, algorithm and hyperparameters, preset
     DIR/ALGO/PRESET/seedS/scenario.json      the resolved scenario
     DIR/ALGO/PRESET/seedS/episodes.jsonl     one line per finished training episode ("episode", "return", ...)
+    DIR/ALGO/PRESET/seedS/eval.jsonl         one line per in-training evaluation ("env_step", "accuracy_mean", ...)
     DIR/ALGO/PRESET/seedS/eval_final.json    the final evaluation, when the run is complete:
         {"episodes": E, "seed": s, "checkpoint_env_steps": n,
          "metrics": {name: [E floats]}, "summary": {name: {"mean", "lo", "hi", "n"}}}
@@ -54,6 +55,8 @@ class Run:
     returns: np.ndarray  # [episodes] training episode returns in episode order
     final: dict[str, Any] | None  # eval_final.json; None while the run is incomplete
     wall_seconds: float | None = None  # from DIR/sweep.json where its entry of the run records "seconds"
+    curve: np.ndarray = dataclasses.field(default_factory=lambda: np.zeros((0, 2)))
+    """[evaluations, 2]: (env step, accuracy) of every in-training evaluation (eval.jsonl)."""
 
 
 @dataclasses.dataclass
@@ -167,7 +170,24 @@ def _load_run(algorithm: str, preset_dir: Path, seed: int, path: Path) -> Run:
     scenario = _read_json(path / "scenario.json", "the resolved scenario configuration")
     final_path = path / "eval_final.json"
     final = _validate_final(final_path, _read_json(final_path, FINAL_FORMAT)) if final_path.exists() else None
-    return Run(algorithm, preset, seed, path, meta, scenario, _read_episodes(path / "episodes.jsonl"), final)
+    run = Run(algorithm, preset, seed, path, meta, scenario, _read_episodes(path / "episodes.jsonl"), final)
+    run.curve = _read_curve(path / "eval.jsonl")
+    return run
+
+
+def _read_curve(path: Path) -> np.ndarray:
+    """(env step, accuracy) of each in-training evaluation, in step order; none yet: [0, 2]."""
+    try:
+        records = read_jsonl(path, required=("env_step", "accuracy_mean"))
+    except RunError as exc:
+        raise ReportError(str(exc)) from None
+    rows = []
+    for k, rec in enumerate(records, start=1):
+        try:
+            rows.append((float(rec["env_step"]), float(rec["accuracy_mean"])))
+        except (TypeError, ValueError):
+            raise ReportError(f"{path} record {k}: 'env_step' and 'accuracy_mean' must be numbers, got {rec}") from None
+    return np.array(sorted(rows), dtype=float).reshape(-1, 2)
 
 
 def _subdirs(path: Path) -> list[Path]:
