@@ -112,22 +112,21 @@ def _read_json(path: Path, expected: str) -> Any:
         raise ReportError(f"{path}: not valid JSON ({exc}); expected {expected}") from None
 
 
-def _read_episodes(path: Path) -> np.ndarray:
-    """Training episode returns in episode order; no file yet means no finished episode yet. An
-    unterminated last line is a write in progress and is left out (files.read_jsonl); any other
-    bad line is an error."""
+def _read_pairs(path: Path, x: str, y: str) -> np.ndarray:
+    """[records, 2]: the numbers (x, y) of every record of a JSON-lines log, sorted by x; no file
+    yet means no records. An unterminated last line is a write in progress and is left out
+    (files.read_jsonl); any other bad line is an error."""
     try:
-        records = read_jsonl(path, required=("episode", "return"))
+        records = read_jsonl(path, required=(x, y))
     except RunError as exc:
         raise ReportError(str(exc)) from None
     pairs = []
     for k, rec in enumerate(records, start=1):
         try:
-            pairs.append((int(rec["episode"]), float(rec["return"])))
+            pairs.append((float(rec[x]), float(rec[y])))
         except (TypeError, ValueError):
-            raise ReportError(f"{path} record {k}: 'episode' and 'return' must be numbers, got {rec}") from None
-    pairs.sort()
-    return np.array([ret for _, ret in pairs], dtype=float)
+            raise ReportError(f"{path} record {k}: {x!r} and {y!r} must be numbers, got {rec}") from None
+    return np.array(sorted(pairs), dtype=float).reshape(-1, 2)
 
 
 FINAL_FORMAT = (
@@ -170,24 +169,10 @@ def _load_run(algorithm: str, preset_dir: Path, seed: int, path: Path) -> Run:
     scenario = _read_json(path / "scenario.json", "the resolved scenario configuration")
     final_path = path / "eval_final.json"
     final = _validate_final(final_path, _read_json(final_path, FINAL_FORMAT)) if final_path.exists() else None
-    run = Run(algorithm, preset, seed, path, meta, scenario, _read_episodes(path / "episodes.jsonl"), final)
-    run.curve = _read_curve(path / "eval.jsonl")
+    returns = _read_pairs(path / "episodes.jsonl", "episode", "return")[:, 1]  # in episode order
+    run = Run(algorithm, preset, seed, path, meta, scenario, returns, final)
+    run.curve = _read_pairs(path / "eval.jsonl", "env_step", "accuracy_mean")  # (env step, accuracy)
     return run
-
-
-def _read_curve(path: Path) -> np.ndarray:
-    """(env step, accuracy) of each in-training evaluation, in step order; none yet: [0, 2]."""
-    try:
-        records = read_jsonl(path, required=("env_step", "accuracy_mean"))
-    except RunError as exc:
-        raise ReportError(str(exc)) from None
-    rows = []
-    for k, rec in enumerate(records, start=1):
-        try:
-            rows.append((float(rec["env_step"]), float(rec["accuracy_mean"])))
-        except (TypeError, ValueError):
-            raise ReportError(f"{path} record {k}: 'env_step' and 'accuracy_mean' must be numbers, got {rec}") from None
-    return np.array(sorted(rows), dtype=float).reshape(-1, 2)
 
 
 def _subdirs(path: Path) -> list[Path]:
