@@ -14,15 +14,18 @@ SCRIPT = """
 import multiprocessing as mp, sys, time
 from samarl.processes import exit_with_parent
 
-def child(watch):
+def child(watch, ready):
     if watch:
         exit_with_parent()
+    ready.set()
     time.sleep(600)
 
 if __name__ == "__main__":
     ctx = mp.get_context(sys.argv[1])
-    p = ctx.Process(target=child, args=(sys.argv[2] == "1",))
+    ready = ctx.Event()
+    p = ctx.Process(target=child, args=(sys.argv[2] == "1", ready))
     p.start()
+    ready.wait(300)  # the child is running (and watching): a loaded machine may take a while to start it
     print(p.pid, flush=True)
     time.sleep(600)
 """

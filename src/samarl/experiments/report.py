@@ -384,8 +384,9 @@ def _results_markdown(
         "Written by `samarl report` from the run directories of the sweep; every number below is read from "
         "their files (run.json, scenario.json, episodes.jsonl, eval_final.json). Intervals: the "
         f"{INTERVAL_NOTE}; over seeds for the algorithms (the value of a seed is the mean over its "
-        "final-evaluation episodes), over episodes for the references, which are a single evaluation. "
-        "n is the number of seeds or episodes; with n = 1 there is no interval (—).",
+        "final-evaluation episodes) and for references evaluated on every seed's worlds, over episodes "
+        "for a reference evaluated once. n is the number of seeds or episodes; with n = 1 there is no "
+        "interval (—).",
         "",
         "## Setup",
         "",
@@ -552,7 +553,7 @@ def _results_markdown(
                         preset,
                         figures.label(policy),
                         _mean_interval(ec, DECIMALS["return"]),
-                        f"{ec.summary.n} episodes",
+                        f"{ec.summary.n} {ec.over}",
                         "—",
                         "—",
                     ]
