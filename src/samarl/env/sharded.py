@@ -26,13 +26,10 @@ The W - 1 workers are started with the `spawn` method (a fresh interpreter each,
 stopped by `close()`, by leaving a `with` block, or when the object is garbage-collected. As with
 any `spawn` process, a script that builds one must do so under `if __name__ == "__main__":`.
 
-It can pay at large B only, and only where the cores scale and are free (docs/performance.md,
-"Results", and docs/performance-history.md, "Worker processes": on the Intel Xeon 2-core machine there, 0.97–1.56× and
-1.14–1.40× one process's rate at 12v4, B = 1024, in runs with the second core free, a loss with a
-busy loop on that core; a loss at 4v2 at every B and at 12v4 with B <= 256, a gain at 48v16 from
-B = 256. On the AMD EPYC 2-core machine of 20 December: 1.07–1.46× over the ideal network and
-1.42× over the acoustic one at 12v4, B = 1024; a loss at B = 16 in every preset but 48v16 over
-the acoustic network, mixed at 4v2, a gain at 48v16 from B = 256).
+It can pay at large B only, and only where the cores scale and are free: on the 2-core machines
+measured, two processes gained over one at 12v4 and 48v16 with B of 256 and more when the second
+core was free, and lost at 4v2, at small B and with another job on the second core
+(docs/performance.md, "Results"; docs/performance-history.md, "Worker processes", has every run).
 
 Actions travel through a shared-memory buffer, results through one shared-memory buffer per
 worker (`_Arena`); the pipes carry only commands and the layout of each result.
