@@ -30,6 +30,7 @@ from samarl.experiments.stats import (
     score_matrix,
     stratified_bootstrap,
 )
+from samarl.experiments.report_cells import seed_values
 from samarl.experiments.sweep_reader import Sweep
 
 PROFILE_THRESHOLDS = np.linspace(0.0, 1.0, 101)
@@ -50,18 +51,6 @@ class Aggregate:
     profiles: dict[str, tuple[np.ndarray, np.ndarray, np.ndarray]]  # algorithm -> point, low, high [thresholds]
 
 
-def _seed_scores(sweep: Sweep, algorithm: str, preset: str, metric: str) -> dict[int, float]:
-    """{seed: mean over its final-evaluation episodes} for the complete seeds of a cell."""
-    out = {}
-    for run in sweep.cell(algorithm, preset):
-        if run.final is None or metric not in run.final["metrics"]:
-            continue
-        values = np.array([np.nan if v is None else v for v in run.final["metrics"][metric]], dtype=float)
-        if np.isfinite(values).any():
-            out[run.seed] = float(np.nanmean(values))
-    return out
-
-
 def _estimate(point, low, high) -> Estimate:
     return float(point), float(low), float(high)
 
@@ -70,7 +59,7 @@ def across_scenarios(sweep: Sweep, metric: str = "accuracy") -> Aggregate | None
     """The aggregates of `metric` over the scenarios every algorithm has finished; None when no
     scenario has a complete seed of every algorithm."""
     algos = sweep.algorithms()
-    scores = {a: {p: _seed_scores(sweep, a, p, metric) for p in sweep.presets()} for a in algos}
+    scores = {a: {p: seed_values(sweep.cell(a, p), metric) for p in sweep.presets()} for a in algos}
     scenarios = [p for p in sweep.presets() if all(scores[a][p] for a in algos)]
     if not algos or not scenarios:
         return None

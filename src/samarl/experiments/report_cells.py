@@ -48,6 +48,16 @@ def _finite_mean(values) -> float:
     return float(x.mean()) if len(x) else float("nan")
 
 
+def seed_values(runs: list[Run], metric: str) -> dict[int, float]:
+    """{seed: the mean over its final-evaluation episodes} for every complete seed with a value."""
+    values = {
+        r.seed: _finite_mean(r.final["metrics"][metric])
+        for r in runs
+        if r.final is not None and metric in r.final["metrics"]
+    }
+    return {seed: v for seed, v in values.items() if math.isfinite(v)}
+
+
 def per_seed(runs: list[Run], metric: str) -> list[float]:
     """One value per complete seed: the mean over its final-evaluation episodes."""
     return [

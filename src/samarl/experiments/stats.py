@@ -26,7 +26,7 @@ import numpy as np
 from scipy import stats
 
 CONFIDENCE = 0.95
-RESAMPLES = 10_000  # bootstrap resamples (rliable's default is 50,000; 10,000 moves the bounds by < 0.002 here)
+RESAMPLES = 10_000  # bootstrap resamples (rliable's default is 50,000)
 
 METRIC_BOUNDS: dict[str, tuple[float, float]] = {
     "accuracy": (0.0, 1.0),
