@@ -144,17 +144,18 @@ class MAAC(OffPolicyAlgorithm):
     # ------------------------------------------------------------------------ networks as math
 
     def policy(
-        self, actor: TanhGaussianPolicy, obs: torch.Tensor, deterministic: bool = False
+        self, actor: TanhGaussianPolicy, obs: torch.Tensor, deterministic: bool = False, eps: torch.Tensor | None = None
     ) -> tuple[torch.Tensor, torch.Tensor]:
         """a_i ~ pi(. | o_i, e_i) for every agent: obs [B, N, O] -> (a [B, N, A], log pi [B, N])."""
-        return actor(append_agent_id(obs), self.generator, deterministic)
+        return actor(append_agent_id(obs), self.generator, deterministic, eps)
 
     # ------------------------------------------------------------------------ acting
 
     @torch.no_grad()
     def act(self, obs: torch.Tensor, state: torch.Tensor | None, *, deterministic: bool) -> torch.Tensor:
         """obs [B, N, O] -> a [B, N, A]: a sample of pi when exploring, tanh(mu) when not."""
-        return self.policy(self.actor, self.actor_obs(obs.to(self.device)), deterministic)[0]
+        obs = self.actor_obs(obs.to(self.device))
+        return self.policy(self.actor, obs, deterministic, None if deterministic else self.exploration_eps(obs))[0]
 
     # ------------------------------------------------------------------------ losses (paper order)
 

@@ -93,7 +93,7 @@ class MADDPG(OffPolicyAlgorithm):
         action = self.policy(self.actor, self.actor_obs(obs.to(self.device)))
         if deterministic:
             return action
-        eps = torch.randn(action.shape, generator=self.generator, device=self.device)
+        eps = self.action_noise.sample(action.shape)
         return (action + self.config.exploration_noise * eps).clamp(-1.0, 1.0)
 
     # ------------------------------------------------------------------------ losses (paper order)

@@ -78,10 +78,12 @@ class MASAC(OffPolicyAlgorithm):
 
     # ------------------------------------------------------------------------ networks as math
 
-    def policy(self, obs: torch.Tensor, deterministic: bool = False) -> tuple[torch.Tensor, torch.Tensor]:
+    def policy(
+        self, obs: torch.Tensor, deterministic: bool = False, eps: torch.Tensor | None = None
+    ) -> tuple[torch.Tensor, torch.Tensor]:
         """a_i = tanh(mu + sigma eps) ~ pi(. | o_i, e_i) for every agent: obs [B, N, O] ->
         (actions [B, N, A], log pi [B, N]); deterministic gives tanh(mu)."""
-        return self.actor(append_agent_id(obs), self.generator, deterministic)
+        return self.actor(append_agent_id(obs), self.generator, deterministic, eps)
 
     def q_values(self, critic: EnsembleMLP, state: torch.Tensor, joint: torch.Tensor) -> torch.Tensor:
         """Q_k(x, joint_i, e_i) for both members: state [B, S], joint [B, N, N*A] -> [2, B, N]."""
@@ -92,7 +94,8 @@ class MASAC(OffPolicyAlgorithm):
     @torch.no_grad()
     def act(self, obs: torch.Tensor, state: torch.Tensor | None, *, deterministic: bool) -> torch.Tensor:
         """obs [B, N, O] -> a [B, N, A]: a sample of pi when exploring, tanh(mu) when not."""
-        return self.policy(self.actor_obs(obs.to(self.device)), deterministic)[0]
+        obs = self.actor_obs(obs.to(self.device))
+        return self.policy(obs, deterministic, None if deterministic else self.exploration_eps(obs))[0]
 
     # ------------------------------------------------------------------------ losses (paper order)
 

@@ -260,13 +260,13 @@ class SAMARL(OffPolicyAlgorithm):
     # ------------------------------------------------------------------------ networks as math
 
     def policy(
-        self, actor: nn.Module, obs: torch.Tensor, deterministic: bool = False
+        self, actor: nn.Module, obs: torch.Tensor, deterministic: bool = False, eps: torch.Tensor | None = None
     ) -> tuple[torch.Tensor, torch.Tensor | None]:
         """The shared actor on every agent's local observation: obs [B, N, O] ->
         (a [B, N, A], log pi(a_i | o_i) [B, N] for SAC, None for TD3)."""
         x = append_agent_id(obs)
         if self.sac:
-            return actor(x, self.generator, deterministic)
+            return actor(x, self.generator, deterministic, eps)
         return actor(x), None
 
     def scene_weights(self, critic: DualPathCritic, z: torch.Tensor) -> torch.Tensor:
@@ -303,10 +303,12 @@ class SAMARL(OffPolicyAlgorithm):
     def act(self, obs: torch.Tensor, state: torch.Tensor | None, *, deterministic: bool) -> torch.Tensor:
         """obs [B, N, O] -> a [B, N, A] in [-1, 1]. TD3: mu(o) (+ sigma eps when exploring);
         SAC: tanh(mean) when deterministic, a sample of pi(. | o) otherwise."""
-        action, _ = self.policy(self.actor, self.actor_obs(obs.to(self.device)), deterministic)
+        obs = self.actor_obs(obs.to(self.device))
+        stochastic = self.sac and not deterministic
+        action, _ = self.policy(self.actor, obs, deterministic, self.exploration_eps(obs) if stochastic else None)
         if deterministic or self.sac:
             return action
-        eps = torch.randn(action.shape, generator=self.generator, device=self.device)
+        eps = self.action_noise.sample(action.shape)
         return (action + self.config.exploration_noise * eps).clamp(-1.0, 1.0)
 
     @torch.no_grad()

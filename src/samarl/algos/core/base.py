@@ -25,6 +25,7 @@ import torch
 from torch import nn
 
 from samarl.algos.core.config import OffPolicyConfig
+from samarl.algos.core.exploration import ActionNoise
 from samarl.algos.core.normalization import RunningMeanStd
 from samarl.algos.core.replay import NStepWindow, ReplayBuffer, TransitionBatch, transition_fields
 from samarl.algos.core.seeding import derive_seed, make_generator
@@ -89,10 +90,18 @@ class OffPolicyAlgorithm(AlgorithmBase):
             if config.normalize_inputs
             else None
         )
+        self.action_noise = ActionNoise(config.noise_color, spec.episode_limit, self.generator, self.device)
 
     def actor_obs(self, obs: torch.Tensor) -> torch.Tensor:
         """obs [B, N, O] as the networks see it: normalised with `normalize_inputs`, else as is."""
         return obs if self.input_norm is None else self.input_norm["obs"].normalize(obs)
+
+    def exploration_eps(self, obs: torch.Tensor) -> torch.Tensor | None:
+        """The coloured noise eps [B, N, A] for a stochastic actor's sample at obs [B, N, O], or
+        None with white noise (`noise_color` 0): the actor then draws it from the generator."""
+        if self.config.noise_color == 0.0:
+            return None
+        return self.action_noise.sample((*obs.shape[:2], self.spec.act_dim))
 
     def normalized(self, batch: TransitionBatch) -> TransitionBatch:
         """The batch's observations and states normalised with the current statistics."""
@@ -111,6 +120,7 @@ class OffPolicyAlgorithm(AlgorithmBase):
         if self.input_norm is not None:
             self.input_norm["obs"].update(before.obs.to(self.device))
             self.input_norm["state"].update(before.state.to(self.device))
+        self.action_noise.episodes_ended(after.done)
         if self.window is None:
             self.buffer.add(before, actions, after)
             return
@@ -119,6 +129,7 @@ class OffPolicyAlgorithm(AlgorithmBase):
             self.buffer.add_fields(fields)
 
     def restart_episodes(self) -> None:
+        self.action_noise.restart()
         if self.window is not None:
             self.window.clear()
 
@@ -139,6 +150,8 @@ class OffPolicyAlgorithm(AlgorithmBase):
             out["n_step_window"] = self.window.state_dict()
         if self.input_norm is not None:
             out["input_norm"] = copy.deepcopy(self.input_norm.state_dict())
+        if self.config.noise_color > 0.0:
+            out["action_noise"] = self.action_noise.state_dict()
         return out
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
@@ -148,6 +161,8 @@ class OffPolicyAlgorithm(AlgorithmBase):
             self.window.load_state_dict(state["n_step_window"], self.device)
         if self.input_norm is not None:
             self.input_norm.load_state_dict(copy.deepcopy(state["input_norm"]))
+        if self.config.noise_color > 0.0:
+            self.action_noise.load_state_dict(state["action_noise"])
 
 
 def optimizer_step(

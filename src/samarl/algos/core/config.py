@@ -61,6 +61,13 @@ class OffPolicyConfig(StrictModel):
         description="rewards summed before the critic's target bootstraps "
         "(n-step returns, uncorrected; 1 = one-step TD)",
     )
+    noise_color: float = Field(
+        0.0,
+        ge=0.0,
+        le=3.0,
+        description="beta of the exploration noise's spectrum 1/f^beta: 0 white (an independent draw "
+        "each step), 1 pink, 2 red; correlated noise is drawn per episode (samarl.algos.core.exploration)",
+    )
     normalize_inputs: bool = Field(
         False,
         description="running mean/std normalisation of observations and state: the statistics "

@@ -395,20 +395,26 @@ class TanhGaussianPolicy(nn.Module):
         return mean, log_std
 
     def forward(
-        self, x: torch.Tensor, generator: torch.Generator | None = None, deterministic: bool = False
+        self,
+        x: torch.Tensor,
+        generator: torch.Generator | None = None,
+        deterministic: bool = False,
+        eps: torch.Tensor | None = None,
     ) -> tuple[torch.Tensor, torch.Tensor]:
         """x [*, in] -> (action [*, A] in (-1, 1), log_prob [*]).
 
         Sampling uses the reparameterisation u = mu + sigma * eps with eps drawn from `generator`
-        (required unless deterministic); deterministic returns tanh(mu) and its log-density."""
+        (required unless deterministic or `eps` [*, A] is given: coloured exploration noise,
+        samarl.algos.core.exploration); deterministic returns tanh(mu) and its log-density."""
         mean, log_std = self.distribution_params(x)
         std = log_std.exp()
         if deterministic:
             u = mean
         else:
-            if generator is None:
-                raise ValueError("sampling a TanhGaussianPolicy needs a torch.Generator")
-            eps = torch.randn(mean.shape, generator=generator, device=mean.device, dtype=mean.dtype)
+            if eps is None:
+                if generator is None:
+                    raise ValueError("sampling a TanhGaussianPolicy needs a torch.Generator")
+                eps = torch.randn(mean.shape, generator=generator, device=mean.device, dtype=mean.dtype)
             u = mean + std * eps
         gauss_log_prob = -0.5 * ((u - mean) / std) ** 2 - log_std - 0.5 * math.log(2.0 * math.pi)
         log_det_tanh = 2.0 * (math.log(2.0) - u - F.softplus(-2.0 * u))
