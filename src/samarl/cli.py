@@ -11,6 +11,7 @@ import torch
 
 from samarl.algos.registry import ALGORITHMS
 from samarl.env.config import ConfigError, parse_cli_override
+from samarl.extras import MissingExtra
 from samarl.experiments.defaults import DEMO_NUM_ENVS, DEMO_STEPS
 
 
@@ -495,7 +496,7 @@ def main(argv: list[str] | None = None) -> int:
         code = int(args.func(args) or 0)
         sys.stdout.flush()  # here, so that a reader gone early is handled below, not at exit
         return code
-    except ConfigError as exc:
+    except (ConfigError, MissingExtra) as exc:
         print(f"samarl: {exc}", file=sys.stderr)
         return 2
     except BrokenPipeError:

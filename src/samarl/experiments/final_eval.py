@@ -49,7 +49,6 @@ from samarl.experiments.runs import (
 )
 from samarl.experiments.stats import interval
 from samarl.experiments.train import EVAL_SEED_OFFSET
-from samarl.viz.replay import write_replay
 from samarl.viz.scene import scene_from_episode
 
 FINAL_EVAL_SEED_OFFSET = 2_000_000
@@ -303,6 +302,8 @@ def write_episode_replay(
             f"{run_dir / TRAJECTORIES} does not start in the worlds of seed {seed} that eval_final.json "
             f"names; evaluate again (`samarl eval`)"
         )
+    from samarl.viz.replay import write_replay  # plotly: the [viz] extra
+
     title = f"{record['policy']} on {record['scenario']}, episode {episode} (seed {seed})"
     scene = scene_from_episode(env, traj, episode, title=title)
     path = Path(out) if out is not None else run_dir / f"replay_episode{episode}.html"

@@ -13,8 +13,9 @@ import os
 import textwrap
 from pathlib import Path
 
-import matplotlib
+from samarl.extras import require
 
+matplotlib = require("matplotlib", "viz", "drawing figures")
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402

@@ -12,10 +12,14 @@ import math
 import os
 
 import numpy as np
-import plotly.colors
-import plotly.io as pio
 
-from samarl.viz.scene import SceneData
+from samarl.extras import require
+
+require("plotly", "viz", "the interactive 3-D replay")
+import plotly.colors  # noqa: E402
+import plotly.io as pio  # noqa: E402
+
+from samarl.viz.scene import SceneData  # noqa: E402
 
 MAX_FRAMES = 200  # the default stride keeps the file a few MB and the slider usable
 TARGET_COLORS = plotly.colors.qualitative.D3  # the same ten colours as matplotlib's tab10 (snapshot.py)

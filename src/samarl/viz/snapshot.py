@@ -4,8 +4,9 @@ from __future__ import annotations
 
 import os
 
-import matplotlib
+from samarl.extras import require
 
+matplotlib = require("matplotlib", "viz", "drawing 3-D snapshots")
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402

@@ -100,9 +100,13 @@ class ActionNoise:
         self.sequences = self.position = None
 
     def state_dict(self) -> dict[str, Any]:
-        return {"sequences": self.sequences, "position": self.position}
+        # Copies: `sample` advances the positions in place.
+        return {
+            "sequences": None if self.sequences is None else self.sequences.clone(),
+            "position": None if self.position is None else self.position.clone(),
+        }
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
         sequences, position = state["sequences"], state["position"]
-        self.sequences = None if sequences is None else sequences.to(self.device)
-        self.position = None if position is None else position.to(self.device)
+        self.sequences = None if sequences is None else sequences.to(self.device, copy=True)
+        self.position = None if position is None else position.to(self.device, copy=True)

@@ -40,6 +40,7 @@ import json
 import math
 import os
 import random
+import sys
 import time
 from pathlib import Path
 from typing import Any, Callable, Mapping
@@ -47,16 +48,31 @@ from typing import Any, Callable, Mapping
 import numpy as np
 import torch
 from pydantic import Field
-from torch.utils.tensorboard import SummaryWriter
 from tqdm import tqdm
 
 from samarl import checkpoint
 from samarl.algos.core.algorithm import Algorithm, Scheduled, SelfCollecting
 from samarl.algos.core.seeding import derive_seed, global_rng_state, make_generator, set_global_rng_state
 from samarl.configbase import StrictModel
+from samarl.extras import available
 from samarl.env.spec import BatchedMultiAgentEnv, StepResult
 
 CHECKPOINT_FORMAT = 2
+
+
+class _NoCurves:
+    """Stands in for TensorBoard's SummaryWriter when tensorboard is not installed."""
+
+    def add_scalar(self, *args: Any, **kwargs: Any) -> None:
+        pass
+
+    def flush(self) -> None:
+        pass
+
+    def close(self) -> None:
+        pass
+
+
 PROGRESS_EVERY_S = 10.0
 """Seconds between rewrites of run_dir/progress.json (and at every evaluation and at the end)."""
 
@@ -195,7 +211,7 @@ class Trainer:
         self.last_eval: dict[str, float] = {}
         self._update_sums: dict[str, float] = {}
         self._update_count = 0
-        self._writer: SummaryWriter | None = None
+        self._writer: Any = None  # a TensorBoard SummaryWriter, or _NoCurves without the [train] extra
         meta = {
             "trainer": config.model_dump(mode="json"),
             "algorithm": algo.name,
@@ -208,11 +224,21 @@ class Trainer:
     # ---------------------------------------------------------------- logging
 
     @property
-    def writer(self) -> SummaryWriter:
+    def writer(self) -> Any:
         if self._writer is None:
-            self._writer = SummaryWriter(
-                str(self.run_dir / "tb"), purge_step=self.env_steps + 1 if self.env_steps else None
-            )
+            if available("tensorboard"):
+                from torch.utils.tensorboard import SummaryWriter
+
+                self._writer = SummaryWriter(
+                    str(self.run_dir / "tb"), purge_step=self.env_steps + 1 if self.env_steps else None
+                )
+            else:
+                print(
+                    f"{self.run_dir}: no TensorBoard curves (tensorboard is not installed: pip install "
+                    "'samarl[train]'); episodes.jsonl and eval.jsonl hold them",
+                    file=sys.stderr,
+                )
+                self._writer = _NoCurves()
         return self._writer
 
     def _append_jsonl(self, name: str, records: list[Mapping[str, Any]]) -> None:
