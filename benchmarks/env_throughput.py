@@ -23,17 +23,14 @@ warms up, then times a fixed number of steps (enough for about a second, fewer w
 slow; for samarl whole periods of its task allocation and beacon cycle where they fit, and the
 same steps for both of its network kinds); the simulators of one (N, B) take turns,
 `--repeats` times, and the median is reported.
-`--profile` instead prints where samarl's step spends its time.
+`--profile` instead prints where samarl's step spends its time (benchmarks/step_profile.py).
 """
 
 from __future__ import annotations
 
 import argparse
-import cProfile
-import io
 import math
 import os
-import pstats
 import sys
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -46,6 +43,7 @@ if __package__ in (None, ""):  # run as a script: make the `benchmarks` folder i
     sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 import samarl
+from benchmarks import step_profile
 from benchmarks.common import (
     command_line,
     format_table,
@@ -412,82 +410,6 @@ def as_json(cases: Sequence[Case], settings: Settings, command: str, machine: di
     }
 
 
-def profile(
-    preset: str, num_envs: int, steps: int, top: int = 15, seed: int = 0, network: str | None = None, start: int = 3
-) -> str:
-    """Where samarl's step spends its time, `top` rows of each, as markdown: samarl's own
-    functions by cumulative time (the stages of a step), every function by own time (cProfile),
-    and the torch operators by self CPU time (torch.profiler). `network`: as in `samarl_stepper`;
-    `start`: the steps taken before the profiled ones (the warm-up)."""
-    stepper, _ = samarl_stepper(preset, num_envs, seed, network)
-    warm_up(stepper.step, start)
-    prof = cProfile.Profile()
-    prof.enable()
-    seconds = time_steps(stepper.step, steps)
-    prof.disable()
-    stats = pstats.Stats(prof, stream=io.StringIO()).stats  # (path, line, name) -> (cc, ncalls, own, cum, callers)
-    total = sum(own for _, _, own, _, _ in stats.values())
-
-    def rows(items):
-        return [
-            [
-                _where(key),
-                _per_step(ncalls, steps),
-                f"{1000 * own / steps:.1f}",
-                f"{100 * own / total:.1f}",
-                f"{1000 * cum / steps:.1f}",
-                f"{100 * cum / total:.1f}",
-            ]
-            for key, (_, ncalls, own, cum, _) in items
-        ]
-
-    headers = ["calls/step", "own ms/step", "own %", "cum ms/step", "cum %"]
-    ours = [kv for kv in stats.items() if "samarl" in Path(kv[0][0]).parts]
-    stages = sorted(ours, key=lambda kv: kv[1][3], reverse=True)[:top]
-    by_own = sorted(stats.items(), key=lambda kv: kv[1][2], reverse=True)[:top]
-
-    with torch.profiler.profile(activities=[torch.profiler.ProfilerActivity.CPU]) as tprof:
-        time_steps(stepper.step, steps)
-    events = sorted(tprof.key_averages(), key=lambda e: e.self_cpu_time_total, reverse=True)
-    total_us = sum(e.self_cpu_time_total for e in events)
-    op_rows = [
-        [
-            e.key,
-            _per_step(e.count, steps),
-            f"{e.self_cpu_time_total / 1000 / steps:.1f}",
-            f"{100 * e.self_cpu_time_total / total_us:.1f}",
-        ]
-        for e in events[:top]
-    ]
-    return "\n\n".join(
-        [
-            f"samarl `{preset}` over the {network or 'acoustic'} network, B = {num_envs}, {torch.get_num_threads()} threads: "
-            f"{1000 * seconds / steps:.0f} ms per step under cProfile ({steps} steps from step {start})",
-            format_table(["samarl function (by cumulative time)"] + headers, rows(stages), True),
-            format_table(["function (by own time)"] + headers, rows(by_own), True),
-            format_table(["torch operator (by self CPU time)", "calls/step", "ms/step", "%"], op_rows, True),
-        ]
-    )
-
-
-def _per_step(count: int, steps: int) -> str:
-    return f"{count / steps:.0f}" if count >= steps else f"{count / steps:.2f}"
-
-
-def _where(key: tuple[str, int, str]) -> str:
-    path, line, name = key
-    return name if path == "~" else f"{_short(path)}:{line} {name}"
-
-
-def _short(path: str) -> str:
-    """A source path from the package or library name on, without the machine's folders."""
-    parts = Path(path).parts
-    for anchor in ("samarl", "torch", "numpy", "scipy"):
-        if anchor in parts:
-            return "/".join(parts[len(parts) - 1 - parts[::-1].index(anchor) :])
-    return Path(path).name
-
-
 def _ints(text: str) -> tuple[int, ...]:
     return tuple(int(x) for x in text.split(",") if x)
 
@@ -575,7 +497,9 @@ def main(argv: Sequence[str] | None = None) -> list[Case]:
     if args.profile:
         network = None if args.network == "acoustic" else args.network
         print(
-            profile(args.presets[0], max(args.batch_sizes), args.steps or 20, network=network, start=args.profile_from)
+            step_profile.profile(
+                args.presets[0], max(args.batch_sizes), args.steps or 20, network=network, start=args.profile_from
+            )
         )
         return []
     machine = machine_info(packages=("samarl", "vmas", "mpe2", "pettingzoo"))

@@ -10,7 +10,7 @@ import torch
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[2]))  # the repository root, for `benchmarks`
 
-from benchmarks import env_throughput  # noqa: E402
+from benchmarks import env_throughput, step_profile  # noqa: E402
 from benchmarks.common import format_table, steps_for  # noqa: E402
 
 TINY = env_throughput.Settings(steps=2, repeats=1, warmup=1, mpe_batch_sizes=(1,))
@@ -104,7 +104,7 @@ def test_cli_writes_the_markdown_table_and_json(tmp_path, capsys, keep_threads):
 
 @pytest.mark.parametrize("network", [None, "ideal"])
 def test_profile_lists_samarl_stages_python_functions_and_torch_operators(network):
-    report = env_throughput.profile("4v2-calm", num_envs=1, steps=2, top=5, network=network, start=4)
+    report = step_profile.profile("4v2-calm", num_envs=1, steps=2, top=5, network=network, start=4)
     assert f"over the {network or 'acoustic'} network" in report.splitlines()[0]
     assert "(2 steps from step 4)" in report.splitlines()[0]
     headings = ("samarl function (by cumulative time)", "function (by own time)", "torch operator (by self CPU time)")
