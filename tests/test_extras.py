@@ -30,7 +30,9 @@ def test_require_names_the_package_and_the_extra():
     try:
         require("no_such_package_here.sub", "viz", "drawing figures")
     except MissingExtra as exc:
-        assert str(exc) == "drawing figures needs no_such_package_here, which is not installed: pip install 'samarl[viz]'"
+        assert (
+            str(exc) == "drawing figures needs no_such_package_here, which is not installed: pip install 'samarl[viz]'"
+        )
     else:
         raise AssertionError("require did not raise")
 

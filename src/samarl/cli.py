@@ -186,6 +186,19 @@ def _resumed_run(args: argparse.Namespace) -> dict:
     return read_run_json(args.run_dir)
 
 
+def cmd_summarize(args: argparse.Namespace) -> int:
+    from samarl.experiments.report import ReportError
+    from samarl.experiments.summaries import summarize
+
+    try:
+        written = summarize(args.dir, args.out)
+    except ReportError as exc:
+        print(f"samarl summarize: {exc}", file=sys.stderr)
+        return 2
+    print(f"{len(written)} runs summarised in {args.out}")
+    return 0
+
+
 def cmd_report(args: argparse.Namespace) -> int:
     from samarl.experiments.report import ReportError, write_report
 
@@ -481,6 +494,13 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("dir", metavar="DIR")
     p.add_argument("--out", help="output folder (default DIR/report)")
     p.set_defaults(func=cmd_report)
+    p = sub.add_parser(
+        "summarize",
+        help="a sweep directory reduced to what `samarl report` reads, small enough to commit",
+    )
+    p.add_argument("dir", metavar="DIR", help="the sweep directory DIR/ALGO/PRESET/seedS/")
+    p.add_argument("--out", required=True, help="the folder of the summaries (then: samarl report OUT)")
+    p.set_defaults(func=cmd_summarize)
     return parser
 
 

@@ -131,7 +131,7 @@ def _json_number(x: float) -> float | None:
 # ------------------------------------------------------------------------------ snapshots
 
 
-def _snapshot_run(sweep: Sweep, scale: str) -> Run | None:
+def snapshot_run(sweep: Sweep, scale: str) -> Run | None:
     """SA-MARL seed 0 where it recorded trajectories, else the first algorithm (calm first)."""
     order = {a: k for k, a in enumerate(sweep.algorithms())}
     candidates = [
@@ -276,7 +276,7 @@ def write_report(root: str | os.PathLike, out: str | os.PathLike | None = None) 
     scales = list(dict.fromkeys(p.partition("-")[0] for p in preset_order({r.preset for r in sweep.runs})))
     snapshot_lines = []
     for scale in scales:
-        run = _snapshot_run(sweep, scale)
+        run = snapshot_run(sweep, scale)
         if run is None:
             snapshot_lines.append(f"- {scale}: skipped, no run of this scale has trajectories.npz.")
             continue
@@ -382,7 +382,7 @@ def _results_markdown(
         f"# Results: sweep `{sweep.root.name}`",
         "",
         "Written by `samarl report` from the run directories of the sweep; every number below is read from "
-        "their files (run.json, scenario.json, episodes.jsonl, eval_final.json). Intervals: the "
+        "their files (run.json, scenario.json, episodes.jsonl or its summary returns.npz, eval.jsonl, eval_final.json). Intervals: the "
         f"{INTERVAL_NOTE}; over seeds for the algorithms (the value of a seed is the mean over its "
         "final-evaluation episodes) and for references evaluated on every seed's worlds, over episodes "
         "for a reference evaluated once. n is the number of seeds or episodes; with n = 1 there is no "

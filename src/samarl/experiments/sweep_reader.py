@@ -4,7 +4,9 @@ Layout read (every number in the report comes from these files):
 
     DIR/ALGO/PRESET/seedS/run.json           trainer config, algorithm and hyperparameters, preset
     DIR/ALGO/PRESET/seedS/scenario.json      the resolved scenario
-    DIR/ALGO/PRESET/seedS/episodes.jsonl     one line per finished training episode ("episode", "return", ...)
+    DIR/ALGO/PRESET/seedS/episodes.jsonl     one line per finished training episode ("episode", "return", ...),
+                                             or instead returns.npz ("returns" in episode order:
+                                             the committed summaries of `samarl summarize`)
     DIR/ALGO/PRESET/seedS/eval.jsonl         one line per in-training evaluation ("env_step", "accuracy_mean", ...)
     DIR/ALGO/PRESET/seedS/eval_final.json    the final evaluation, when the run is complete:
         {"episodes": E, "seed": s, "checkpoint_env_steps": n,
@@ -29,12 +31,13 @@ from typing import Any
 
 import numpy as np
 
-from samarl.experiments.files import RunError, read_jsonl
+from samarl.experiments.files import RunError, read_jsonl, read_npz
 from samarl.viz import figures
 
 PAPER_SCALES = ("4v2", "6v3", "12v4")
 CONDITIONS = ("calm", "interfered")
 REFERENCE_DIR = "_reference"
+RETURNS_NPZ = "returns.npz"
 
 
 class ReportError(ValueError):
@@ -169,10 +172,26 @@ def _load_run(algorithm: str, preset_dir: Path, seed: int, path: Path) -> Run:
     scenario = _read_json(path / "scenario.json", "the resolved scenario configuration")
     final_path = path / "eval_final.json"
     final = _validate_final(final_path, _read_json(final_path, FINAL_FORMAT)) if final_path.exists() else None
-    returns = _read_pairs(path / "episodes.jsonl", "episode", "return")[:, 1]  # in episode order
+    returns = _read_returns(path)
     run = Run(algorithm, preset, seed, path, meta, scenario, returns, final)
     run.curve = _read_pairs(path / "eval.jsonl", "env_step", "accuracy_mean")  # (env step, accuracy)
     return run
+
+
+def _read_returns(path: Path) -> np.ndarray:
+    """[episodes]: the training returns in episode order, from episodes.jsonl, else from the
+    summary's returns.npz; neither yet means none."""
+    if (path / "episodes.jsonl").exists() or not (path / RETURNS_NPZ).exists():
+        return _read_pairs(path / "episodes.jsonl", "episode", "return")[:, 1]
+    try:
+        returns = read_npz(path / RETURNS_NPZ, required=("returns",))["returns"]
+    except RunError as exc:
+        raise ReportError(str(exc)) from None
+    if returns.ndim != 1 or not np.issubdtype(returns.dtype, np.floating):
+        raise ReportError(
+            f"{path / RETURNS_NPZ}: 'returns' must be a 1-D array of floats, got {returns.dtype} {returns.shape}"
+        )
+    return returns.astype(np.float64)
 
 
 def _subdirs(path: Path) -> list[Path]:

@@ -1,0 +1,66 @@
+"""`samarl summarize SWEEP --out DIR`: a sweep's run directories reduced to what `samarl report`
+reads, small enough to commit, so the report can be regenerated from the repository alone.
+
+For every run DIR/ALGO/PRESET/seedS/ it keeps
+
+    run.json, scenario.json, eval.jsonl, eval_final.json   as they are (a few tens of kB)
+    returns.npz                                             the training episodes' returns in
+                                                            episode order ("returns"),
+                                                            instead of episodes.jsonl (MBs)
+    trajectories.npz                                        only for the run the report draws
+                                                            each scale's 3-D snapshot from
+
+and drops the checkpoint, the TensorBoard events and the per-episode log. The references
+(DIR/_reference/POLICY/PRESET[/seedS]/eval_final.json) and DIR/sweep.json are copied. Every file is
+written atomically; a second call rewrites the summaries of the runs that changed since.
+`samarl.experiments.sweep_reader` reads returns.npz where episodes.jsonl is absent.
+"""
+
+from __future__ import annotations
+
+import os
+import shutil
+from pathlib import Path
+
+import numpy as np
+
+from samarl.experiments.files import write_npz_atomic
+from samarl.experiments.sweep_reader import PAPER_SCALES, RETURNS_NPZ, ReportError, load_sweep
+
+KEPT = ("run.json", "scenario.json", "eval.jsonl", "eval_final.json")
+
+
+def _copy_atomic(src: Path, dst: Path) -> None:
+    dst.parent.mkdir(parents=True, exist_ok=True)
+    tmp = dst.with_name(f".{dst.name}.tmp")
+    shutil.copyfile(src, tmp)
+    os.replace(tmp, dst)
+
+
+def summarize(sweep_dir: str | os.PathLike, out: str | os.PathLike) -> list[Path]:
+    """Write the summaries of every run under `sweep_dir` to `out`; returns the run folders written."""
+    from samarl.experiments.report import snapshot_run  # the report's choice of snapshot run
+
+    root, out = Path(sweep_dir), Path(out)
+    if out.resolve() == root.resolve():
+        raise ReportError(f"{out}: the summaries must go to another folder than the sweep itself")
+    sweep = load_sweep(root, skip=out)
+    drawn = {r.path for scale in PAPER_SCALES if (r := snapshot_run(sweep, scale)) is not None}
+    written = []
+    for run in sweep.runs:
+        dst = out / run.path.relative_to(root)
+        for name in KEPT:
+            if (run.path / name).exists():
+                _copy_atomic(run.path / name, dst / name)
+        write_npz_atomic(dst / RETURNS_NPZ, {"returns": np.asarray(run.returns, dtype=np.float64)})
+        if run.path in drawn:
+            _copy_atomic(run.path / "trajectories.npz", dst / "trajectories.npz")
+        written.append(dst)
+    for ref in sweep.references:
+        _copy_atomic(ref.path, out / ref.path.relative_to(root))
+    if (root / "sweep.json").exists():
+        _copy_atomic(root / "sweep.json", out / "sweep.json")
+    return written
+
+
+__all__ = ["summarize", "KEPT"]
