@@ -117,7 +117,7 @@ def run_case(case: Case) -> dict[str, str]:
         _flatten(f"step{i}", env.step(torch.rand(case.num_envs, env.n_agents, 3, generator=gen) * 2 - 1), out)
         _flatten(f"step{i}.network", env.network.state, out)
     for name in ("auv", "track", "targets"):
-        _flatten(name, getattr(env, name), out)
+        _flatten(name, getattr(env.worlds, name), out)
     if hasattr(env.network, "traffic"):  # the acoustic network's counters (the ideal one keeps none)
         _flatten("traffic", env.network.traffic(), out)
     return out

@@ -15,7 +15,7 @@ def test_both_network_kinds_are_built_and_stepped():
     envs = {kind: network_cost.stepper("4v2-calm", kind, num_envs=1, seed=0) for kind in network_cost.KINDS}
     for kind, (env, step) in envs.items():
         step()
-        assert env.cfg.network.kind == kind and int(env.step_count[0]) == 1
+        assert env.cfg.network.kind == kind and int(env.worlds.step_count[0]) == 1
 
 
 def test_cli_prints_the_side_by_side_table_and_writes_json(tmp_path, capsys):

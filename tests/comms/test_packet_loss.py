@@ -52,7 +52,7 @@ def test_without_loss_nothing_is_drawn_and_the_worlds_are_unchanged():
     b, ratio_b, _ = _run({"network.loss.uniform": 0.0, "network.loss.burst": 0.0})
     assert a.network.loss_generator is None and not deaf_a
     assert ratio_a == ratio_b
-    assert torch.equal(a.auv.pos, b.auv.pos) and torch.equal(a.targets.pos, b.targets.pos)
+    assert torch.equal(a.worlds.auv.pos, b.worlds.auv.pos) and torch.equal(a.worlds.targets.pos, b.worlds.targets.pos)
 
 
 def test_the_loss_draws_do_not_move_the_worlds_own_random_stream():
@@ -60,7 +60,7 @@ def test_the_loss_draws_do_not_move_the_worlds_own_random_stream():
     # with and without the loss: the loss has a generator of its own.
     a, _, _ = _run({})
     b, _, _ = _run({"network.loss.uniform": 0.3})
-    assert torch.equal(a.targets.pos, b.targets.pos)
+    assert torch.equal(a.worlds.targets.pos, b.worlds.targets.pos)
 
 
 def test_a_checkpointed_lossy_world_continues_exactly():

@@ -1,11 +1,14 @@
 """The batched environment: shapes, auto-reset, faults, seeding, bad input, constant Python cost."""
 
+import dataclasses
+
 import pytest
 import torch
 from torch.overrides import TorchFunctionMode
 
 import samarl
 from samarl.env.scripted import ScriptedController
+from samarl.env.state import EnvState, state_layout
 from samarl.execution.flags import ErrorFlag
 
 
@@ -48,7 +51,7 @@ def test_autoreset_starts_a_new_episode_and_keeps_the_final_observation():
         r = env.step(torch.zeros(2, 4, 3))
     assert r.truncated.all() and r.final_obs is not None
     assert not torch.equal(r.final_obs, r.obs)
-    assert env.step_count.tolist() == [0, 0]
+    assert env.worlds.step_count.tolist() == [0, 0]
 
 
 def test_scripted_controller_tracks_its_targets():
@@ -68,7 +71,7 @@ def test_failed_auv_stops_is_flagged_and_leaves_the_task():
     assert (r.obs[0, 1] == 0).all()
     assert r.info["error_flags"][0, 1] & int(ErrorFlag.FAULT)
     assert r.reward[0, 1] == 0
-    live = env.assignment[0, [0, 2, 3]]
+    live = env.worlds.assignment[0, [0, 2, 3]]
     assert sorted(torch.bincount(live, minlength=2).tolist()) == [1, 2]
 
 
@@ -102,7 +105,7 @@ def test_particle_dynamics_runs():
     for _ in range(5):
         r = env.step(torch.ones(2, 4, 3) * 0.5)
     assert torch.isfinite(r.obs).all()
-    assert (env.auv.vel_water.norm(dim=-1) <= env.v_max + 1e-4).all()
+    assert (env.worlds.auv.vel_water.norm(dim=-1) <= env.v_max + 1e-4).all()
 
 
 class _CountTorchCalls(TorchFunctionMode):
@@ -159,6 +162,32 @@ def test_state_dict_resumes_episodes_exactly():
     assert all(torch.equal(x, y) for x, y in zip(first, second))
 
 
+def test_a_checkpoint_of_the_earlier_flat_layout_resumes_the_same_way():
+    # Before EnvState, state_dict held each per-world field at its top level.
+    env = samarl.make_env("4v2-calm", num_envs=2, seed=4, autoreset=True, episode={"max_steps": 6})
+    env.reset()
+    for _ in range(3):
+        env.step(torch.full((2, 4, 3), 0.3))
+    saved = env.state_dict()
+    assert set(saved["worlds"]) == {f.name for f in dataclasses.fields(EnvState)}
+    flat = {**{k: v for k, v in saved.items() if k != "worlds"}, **saved["worlds"]}
+    runs = []
+    for state in (saved, flat):
+        other = samarl.make_env("4v2-calm", num_envs=2, seed=0, autoreset=True, episode={"max_steps": 6})
+        other.load_state_dict(state)
+        runs.append([other.step(torch.full((2, 4, 3), -0.2)) for _ in range(5)])  # across an auto-reset
+    for a, b in zip(*runs):
+        assert torch.equal(a.obs, b.obs) and torch.equal(a.state, b.state) and torch.equal(a.reward, b.reward)
+
+
+def test_the_global_state_follows_its_layout():
+    for preset in ("4v2-calm", "12v4-interfered"):
+        env = samarl.make_env(preset, num_envs=2, seed=1)
+        layout = state_layout(env.n_agents, env.n_targets, env.n_obstacles)
+        assert [name for name, _ in layout] == ["auvs", "targets", "obstacles", "topology", "time"]
+        assert env.reset().state.shape == (2, env.spec.state_dim) and env.spec.state_dim == sum(n for _, n in layout)
+
+
 def test_a_state_loaded_twice_continues_the_same_way_twice():
     # Rollouts from one saved state (samarl.diagnostics.action_gap): stepping after a load must not
     # change the saved tensors, or the second load would start from where the first rollout ended.
@@ -173,7 +202,7 @@ def test_a_state_loaded_twice_continues_the_same_way_twice():
         runs.append([env.step(torch.full((2, 4, 3), -0.4)) for _ in range(5)])
     for a, b in zip(*runs):
         assert torch.equal(a.obs, b.obs) and torch.equal(a.reward, b.reward)
-    assert int(saved["step_count"][0]) == 3
+    assert int(saved["worlds"]["step_count"][0]) == 3
 
 
 def test_a_world_without_obstacles_steps():
@@ -202,7 +231,7 @@ def test_teammate_features_read_shared_tables_as_their_materialised_copies():
     mates = env._teammates(net)
     assert torch.equal(mates, env._teammates(full))
     # The nearest teammate of AUV 0 in world 1, by its relative position (the first 3 features).
-    gaps = net.neighbor_pos[1, 0] - env.ego.pos[1, 0]
+    gaps = net.neighbor_pos[1, 0] - env.worlds.ego.pos[1, 0]
     gaps[0] = float("inf")  # not itself
     nearest = gaps.norm(dim=-1).argmin()
     assert torch.allclose(mates[1, 0, :3] * 100.0, gaps[nearest], atol=1e-4)

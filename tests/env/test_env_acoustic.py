@@ -64,7 +64,7 @@ def test_killing_the_lc_auv_yields_a_new_one_within_three_cycles_and_tracking_co
     r = env.reset()
     roles = []
     while not r.truncated.all():
-        if how == "runtime" and int(env.step_count[0]) == kill_at:
+        if how == "runtime" and int(env.worlds.step_count[0]) == kill_at:
             env.fail_agents(torch.arange(B), [0])
         r = env.step(policy(r.obs))
         roles.append(r.info["roles"])
@@ -133,14 +133,14 @@ def test_the_heads_allocate_from_what_they_have_heard():
     b = torch.arange(2)
     followers = r.info["roles"] == 0
     assert (view.member_age_s[followers] > 0).all()  # what the head knows is a few seconds old
-    assert torch.equal(view.member_pos[b, head], env.ego.pos[b, head])  # and it knows itself now
+    assert torch.equal(view.member_pos[b, head], env.worlds.ego.pos[b, head])  # and it knows itself now
     table = env.network.state.nb_pos[b, head]  # [B, N, 3] the head's neighbour table
     assert torch.equal(view.member_pos[followers], table[followers])
-    assert not torch.equal(view.member_pos[followers], env.ego.pos[followers])
+    assert not torch.equal(view.member_pos[followers], env.worlds.ego.pos[followers])
     decisions = []
     for _ in range(90):
         r = env.step(policy(r.obs))
-        decisions.append(env.task_target.clone())
+        decisions.append(env.worlds.task_target.clone())
     decisions = torch.stack(decisions)  # [T, B, N]
     counts = torch.nn.functional.one_hot(decisions, env.n_targets).sum(-2)  # [T, B, M]
     assert ((counts.max(-1).values - counts.min(-1).values) <= 1).all()  # balanced
@@ -161,7 +161,7 @@ def test_a_dead_follower_leaves_the_plan_once_the_head_stops_hearing_it():
     assert believed[:20].all()
     silence = env.network.silence_s
     assert not believed[20 + int(silence) + int(env.network.cycle)].any()
-    live = env.task_target[:, [0, 1, 3]]
+    live = env.worlds.task_target[:, [0, 1, 3]]
     counts = torch.nn.functional.one_hot(live, 2).sum(1)
     assert (counts.max(-1).values - counts.min(-1).values <= 1).all()
 
@@ -219,19 +219,21 @@ def test_followers_draw_their_ring_from_the_phase_their_last_loc_request_brought
         r = env.step(_idle(r.obs))
     head = env.network.state.head[:, 0]
     b = torch.arange(2)
-    before = env.ring_phase.clone()
-    env.task_phase = env.task_phase + 1.0  # the heads turn every ring by 1 rad
+    before = env.worlds.ring_phase.clone()
+    env.worlds.task_phase = env.worlds.task_phase + 1.0  # the heads turn every ring by 1 rad
     r = env.step(_idle(r.obs))  # t = 4 s: the heads act at once, the next Loc_Request is sent at 4.54 s
-    turned = quantize_ring_phase(env.task_phase).gather(1, env.task_target)  # what the Loc_Request carries
+    turned = quantize_ring_phase(env.worlds.task_phase).gather(
+        1, env.worlds.task_target
+    )  # what the Loc_Request carries
     followers = torch.ones(2, 4, dtype=torch.bool)
     followers[b, head] = False
-    assert torch.equal(env.ring_phase[b, head], turned[b, head])
-    assert torch.equal(env.ring_phase[followers], before[followers])
+    assert torch.equal(env.worlds.ring_phase[b, head], turned[b, head])
+    assert torch.equal(env.worlds.ring_phase[followers], before[followers])
     for _ in range(3):  # the Loc_Request (0.488 s) has ended everywhere by t = 6 s
         r = env.step(_idle(r.obs))
-    assert torch.equal(env.ring_phase, turned)
-    angle = env.ring_phase + 2 * math.pi * env.ring_slot / env.ring_group
-    ring = env.ring_points() - env.track.x[..., :3]
+    assert torch.equal(env.worlds.ring_phase, turned)
+    angle = env.worlds.ring_phase + 2 * math.pi * env.worlds.ring_slot / env.worlds.ring_group
+    ring = env.ring_points() - env.worlds.track.x[..., :3]
     assert torch.allclose(
         ring[..., :2], env.cfg.reward.d_target_m * torch.stack([angle.cos(), angle.sin()], -1), atol=1e-4
     )
@@ -247,7 +249,7 @@ def test_a_failed_lc_auv_is_replaced_by_a_new_one_within_the_silence_it_waits():
     while not r.truncated.all():
         r = env.step(policy(r.obs))
         heads.append(r.info["roles"].clone().bool())
-        alive.append(env.alive.clone())
+        alive.append(env.worlds.alive.clone())
     heads, alive = torch.stack(heads), torch.stack(alive)  # [T, B, N]
     first_heads = heads[9] & alive[9]
     lowest = first_heads.float().argmax(-1)  # the head of lowest index, the one the fault takes
@@ -268,7 +270,7 @@ def test_failed_followers_are_drawn_among_the_followers_and_faults_are_bounded()
     for _ in range(6):
         before = r.info.get("roles")
         r = env.step(policy(r.obs))
-    died = ~env.alive
+    died = ~env.worlds.alive
     assert (died.sum(-1) == 3).all()
     assert not (died & before.bool()).any()  # no LC-AUV among them
     assert len({tuple(row.tolist()) for row in died}) > 1  # drawn per world

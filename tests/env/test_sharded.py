@@ -106,7 +106,7 @@ def test_bad_input_is_refused_with_what_is_allowed(sharded):
     with pytest.raises(ValueError, match="shards of sizes"):
         sharded.load_state_dict({"sizes": [4, 1], "shards": []})
     with pytest.raises(AttributeError, match="use workers=1"):
-        sharded.auv  # noqa: B018 - the world's internals live in the workers
+        sharded.worlds  # noqa: B018 - the world's internals live in the workers
     with pytest.raises(ValueError, match="workers=0 must be at least 1"):
         samarl.make_env(PRESET, num_envs=2, workers=0)
     with pytest.raises(ValueError, match="num_envs=2 is smaller than workers=3"):

@@ -75,7 +75,7 @@ def test_final_evaluation_worlds_differ_from_training_and_in_training_evaluation
     in_training = TrackingEnv(cfg, num_envs=2, seed=EVAL_SEED_OFFSET)
     in_training.reset(seed=EVAL_SEED_OFFSET)
     for other in (training, in_training):
-        launch = other.auv.pos.numpy()
+        launch = other.worlds.auv.pos.numpy()
         assert not any(np.allclose(f, o) for f in final for o in launch)
 
 

@@ -274,6 +274,20 @@ def test_other_run_settings_on_an_existing_sweep_directory_are_refused(sweep_cop
         sweep_quietly(tiny_grid(num_envs=4), sweep_copy)
 
 
+def test_an_algorithms_own_settings_are_refused_only_where_it_has_runs(sweep_copy):
+    from samarl.experiments.sweep import AlgoOverrides
+
+    # MAPPO ran here: its settings define its run directories.
+    changed = tiny_grid().model_copy(update={"per_algo": {"mappo": AlgoOverrides(algo_set={"value_clip_eps": 0.1})}})
+    with pytest.raises(ConfigError, match="per_algo"):
+        sweep_quietly(changed, sweep_copy)
+    # MATD3 has no run here yet: its settings may change before its first run.
+    grid = tiny_grid().model_copy(update={"per_algo": {"matd3": AlgoOverrides(algo_set={"gamma": 0.9})}})
+    sweep_quietly(grid, sweep_copy)
+    recorded = json.loads((sweep_copy / "sweep.json").read_text())["grid"]["per_algo"]
+    assert recorded["matd3"]["algo_set"] == {"gamma": 0.9}
+
+
 def test_a_run_in_progress_is_shown_with_its_steps_latest_accuracy_and_time_left(local_sweep, tmp_path):
     from samarl.experiments.sweep import progress_line
 

@@ -18,7 +18,7 @@ What differs from one `TrackingEnv` of B worlds:
   reproducible for a given (seed, W) but is not the run of `make_env(..., workers=1)` with that
   seed. Shard w equals, bit for bit, `make_env(num_envs=B_w, seed=independent_seeds(seed, W)[w])` given
   the same rows of actions (tests/env/test_sharded.py).
-- Only the policy interface is there: the world's internals (`env.auv`, `env.track`, ...) live in
+- Only the policy interface is there: the world's internals (`env.worlds.auv`, `env.worlds.track`, ...) live in
   the workers, so what reads them, such as the scripted controller, needs `workers=1`.
 - CPU only: on a GPU one process already runs the whole batch in parallel.
 

@@ -38,6 +38,7 @@ from samarl.env.observation import (
 from samarl.env.reward import COMPONENTS, compute_reward
 from samarl.env.scenes import N_SCENES, label_scenes
 from samarl.env.spec import EnvSpec, StepResult, as_actions, batch_size, usable_device
+from samarl.env.state import EnvState, from_flat, state_layout
 from samarl.execution.autopilot import AutopilotState
 from samarl.execution.flags import ErrorFlag, raise_flag
 from samarl.execution.layer import ExecutionLayer
@@ -113,6 +114,8 @@ class TrackingEnv:
         self.target_cluster = cluster_of_targets(self.n_targets, self.n_clusters).to(self.device)  # [M]
         self.execution = ExecutionLayer(cfg.execution, cfg.world.auv)
         self.n_obstacles = cfg.world.obstacles.count_max
+        self._state_layout = state_layout(self.n_agents, self.n_targets, self.n_obstacles)
+        self.worlds: EnvState  # every per-world tensor, drawn by the first reset
         self.spec = EnvSpec(
             n_agents=self.n_agents,
             obs_dim=self.layout.size,
@@ -144,8 +147,7 @@ class TrackingEnv:
 
     # ------------------------------------------------------------------ sizes
     def _state_dim(self) -> int:
-        N, M, K = self.n_agents, self.n_targets, self.n_obstacles
-        return N * (10 + M) + 6 * M + 6 * K + N * N + 1
+        return sum(size for _, size in self._state_layout)
 
     # ------------------------------------------------------------------ reset
     def reset(self, seed: int | None = None) -> StepResult:
@@ -221,55 +223,49 @@ class TrackingEnv:
         hint = tgt_pos + cfg.episode.coarse_position_std_m * torch.randn(k, M, 3, generator=gen, device=dev)
         hint[..., 2] = hint[..., 2].clamp(max=-1.0)
 
+        def filled(value: float | int, *shape: int, dtype: torch.dtype = torch.float32) -> torch.Tensor:
+            return torch.full((k, *shape), value, dtype=dtype, device=dev)
+
+        fresh = EnvState(
+            terrain=terrain,
+            obstacles=obstacles,
+            current=current,
+            auv=auv,
+            targets=targets,
+            pid=pid,
+            alive=filled(True, N, dtype=torch.bool),
+            ego=ego_estimate(auv.pos, auv.vel_ground, auv.vel_water, cfg.perception.ego, gen),
+            track=TrackState.empty(k, N, dev),
+            hint=hint,
+            # Every AUV on target 0, slot 0 of a group of one, until the allocation below decides.
+            task_target=filled(0, N, dtype=torch.long),
+            task_slot=filled(0, N, dtype=torch.long),
+            task_group=filled(1, N, dtype=torch.long),
+            task_phase=filled(0.0, M),
+            assignment=filled(0, N, dtype=torch.long),
+            ring_slot=filled(0, N, dtype=torch.long),
+            ring_group=filled(1, N, dtype=torch.long),
+            ring_phase=filled(0.0, N),
+            prev_vel=filled(0.0, N, 3),
+            last_action=filled(0.0, N, 3),
+            last_reward=filled(0.0, N),
+            last_flags=filled(0, N, dtype=torch.int32),
+            step_count=filled(0, dtype=torch.long),
+        )
         if first:
-            self.terrain, self.obstacles, self.current = terrain, obstacles, current
-            self.auv, self.targets, self.pid = auv, targets, pid
-            self.hint = hint
-            self.track = TrackState.empty(self.num_envs, N, dev)
-            self.assignment = torch.zeros(self.num_envs, N, dtype=torch.long, device=dev)
-            self.ring_slot = torch.zeros(self.num_envs, N, dtype=torch.long, device=dev)
-            self.ring_group = torch.ones(self.num_envs, N, dtype=torch.long, device=dev)
-            # The heads' Local_task decision; an AUV acts on it once it knows it (self.assignment).
-            self.task_target = self.assignment.clone()
-            self.task_slot = self.ring_slot.clone()
-            self.task_group = self.ring_group.clone()
-            self.last_reward = torch.zeros(self.num_envs, N, device=dev)  # Instant_reward of the next Loc_Reply
-            self.last_flags = torch.zeros(self.num_envs, N, dtype=torch.int32, device=dev)  # its Error_flag
-            self.task_phase = torch.zeros(self.num_envs, M, device=dev)  # the heads' ring phase per target
-            self.ring_phase = torch.zeros(self.num_envs, N, device=dev)  # the one each AUV acts on
-            self.prev_vel = torch.zeros(self.num_envs, N, 3, device=dev)
-            self.last_action = torch.zeros(self.num_envs, N, 3, device=dev)
-            self.step_count = torch.zeros(self.num_envs, dtype=torch.long, device=dev)
-            self.alive = torch.ones(self.num_envs, N, dtype=torch.bool, device=dev)
-            self.ego = ego_estimate(auv.pos, auv.vel_ground, auv.vel_water, cfg.perception.ego, gen)
+            self.worlds = fresh
         else:
-            self.terrain.assign_(env_ids, terrain)
-            self.obstacles.assign_(env_ids, obstacles)
-            self.current.assign_(env_ids, current)
-            self.auv.assign_(env_ids, auv)
-            self.targets.assign_(env_ids, targets)
-            self.pid.assign_(env_ids, pid)
-            self.hint[env_ids] = hint
-            self.prev_vel[env_ids] = 0.0
-            self.last_action[env_ids] = 0.0
-            self.step_count[env_ids] = 0
-            self.alive[env_ids] = True
-            self.last_reward[env_ids] = 0.0
-            self.last_flags[env_ids] = 0
-            ego = ego_estimate(auv.pos, auv.vel_ground, auv.vel_water, cfg.perception.ego, gen)
-            for name in ("pos", "vel_ground", "vel_water", "current"):
-                getattr(self.ego, name)[env_ids] = getattr(ego, name)
+            self.worlds.assign_(env_ids, fresh)
 
         # Tracks start from the USV's hint; they are not fresh until a sonar contact (search phase).
         mask = torch.zeros(self.num_envs, N, dtype=torch.bool, device=dev)
         mask[env_ids] = True
-        self.track.initialised[env_ids] = False  # the old episode's tracks must not seed the new one
         self._allocate(env_ids, force=True)
-        hint_per_agent = torch.gather(self.hint, 1, self.assignment.unsqueeze(-1).expand(-1, -1, 3))
-        self.track = track_init(
-            self.track, mask, hint_per_agent, cfg.episode.coarse_position_std_m, cfg.perception.tracker
+        hint_per_agent = torch.gather(self.worlds.hint, 1, self.worlds.assignment.unsqueeze(-1).expand(-1, -1, 3))
+        self.worlds.track = track_init(
+            self.worlds.track, mask, hint_per_agent, cfg.episode.coarse_position_std_m, cfg.perception.tracker
         )
-        self.track.age_s[mask] = cfg.perception.tracker.fresh_age_s
+        self.worlds.track.age_s[mask] = cfg.perception.tracker.fresh_age_s
         self.metrics.reset(env_ids)
         self.network.reset(env_ids, self._network_input(briefing=True))
 
@@ -295,18 +291,20 @@ class TrackingEnv:
         rows = (self._row_base[:, :1] + view.head_of_target.clamp(min=0)).view(-1)  # (world, head) in [B * N]
         pick = lambda t: t.reshape(B * N, -1).index_select(0, rows).view(B, M, -1).squeeze(-1)  # noqa: E731  [B, N, ...]
         m = torch.arange(M, device=self.device)
-        own = (pick(self.assignment) == m) & pick(self.track.initialised) & (view.head_of_target >= 0)
-        own_x = pick(self.track.x)
+        own = (pick(self.worlds.assignment) == m) & pick(self.worlds.track.initialised) & (view.head_of_target >= 0)
+        own_x = pick(self.worlds.track.x)
         own_pos, own_vel = own_x[..., :3], own_x[..., 3:]
         # The position variance trace per AUV, then the heads' (the same sums, row by row).
-        own_var = pick(torch.diagonal(self.track.P[..., :3, :3], dim1=-2, dim2=-1).sum(-1))
-        own_age = pick(self.track.age_s)
+        own_var = pick(torch.diagonal(self.worlds.track.P[..., :3, :3], dim1=-2, dim2=-1).sum(-1))
+        own_age = pick(self.worlds.track.age_s)
         has_fix = torch.isfinite(view.fix_age_s)
         use_own = own & (~has_fix | (own_age <= view.fix_age_s))
         use_fix = ~use_own & has_fix
         hint_var = torch.full((B, M), 3 * self.cfg.episode.coarse_position_std_m**2, device=self.device)
-        hint_age = self.step_count.float().unsqueeze(-1).expand(B, M) * self.dt
-        pos = torch.where(use_own.unsqueeze(-1), own_pos, torch.where(use_fix.unsqueeze(-1), view.fix_pos, self.hint))
+        hint_age = self.worlds.step_count.float().unsqueeze(-1).expand(B, M) * self.dt
+        pos = torch.where(
+            use_own.unsqueeze(-1), own_pos, torch.where(use_fix.unsqueeze(-1), view.fix_pos, self.worlds.hint)
+        )
         vel = torch.where(use_own.unsqueeze(-1), own_vel, torch.zeros_like(own_vel))  # a fix has no velocity
         var = torch.where(use_own, own_var, torch.where(use_fix, 3 * view.fix_var, hint_var))
         age = torch.where(use_own, own_age, torch.where(use_fix, view.fix_age_s, hint_age))
@@ -315,28 +313,30 @@ class TrackingEnv:
     def _best_member_tracks(self) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
         """Per target the live member track of least variance (mean over ties), else the hint."""
         B, N, M = self.num_envs, self.n_agents, self.n_targets
-        var = self.track.P[..., 0, 0] + self.track.P[..., 1, 1] + self.track.P[..., 2, 2]  # [B, N]
-        var = torch.where(self.alive & self.track.initialised, var, torch.full_like(var, float("inf")))
+        var = self.worlds.track.P[..., 0, 0] + self.worlds.track.P[..., 1, 1] + self.worlds.track.P[..., 2, 2]  # [B, N]
+        var = torch.where(self.worlds.alive & self.worlds.track.initialised, var, torch.full_like(var, float("inf")))
         best = torch.full((B, M), float("inf"), device=self.device)
-        best.scatter_reduce_(1, self.assignment, var, reduce="amin")
-        is_best = (var == torch.gather(best, 1, self.assignment)) & torch.isfinite(var)  # [B, N]
+        best.scatter_reduce_(1, self.worlds.assignment, var, reduce="amin")
+        is_best = (var == torch.gather(best, 1, self.worlds.assignment)) & torch.isfinite(var)  # [B, N]
         weight = torch.zeros(B, M, device=self.device)
         x_sum = torch.zeros(B, M, 6, device=self.device)
-        x_sum.scatter_add_(1, self.assignment.unsqueeze(-1).expand(B, N, 6), self.track.x * is_best.unsqueeze(-1))
-        weight.scatter_add_(1, self.assignment, is_best.float())
+        x_sum.scatter_add_(
+            1, self.worlds.assignment.unsqueeze(-1).expand(B, N, 6), self.worlds.track.x * is_best.unsqueeze(-1)
+        )
+        weight.scatter_add_(1, self.worlds.assignment, is_best.float())
         have = weight > 0
         x = x_sum / weight.clamp(min=1).unsqueeze(-1)
-        pos = torch.where(have.unsqueeze(-1), x[..., :3], self.hint)
-        vel = torch.where(have.unsqueeze(-1), x[..., 3:], torch.zeros_like(self.hint))
+        pos = torch.where(have.unsqueeze(-1), x[..., :3], self.worlds.hint)
+        vel = torch.where(have.unsqueeze(-1), x[..., 3:], torch.zeros_like(self.worlds.hint))
         age = torch.full((B, M), float("inf"), device=self.device)
         age.scatter_reduce_(
             1,
-            self.assignment,
-            torch.where(is_best, self.track.age_s, torch.full_like(var, float("inf"))),
+            self.worlds.assignment,
+            torch.where(is_best, self.worlds.track.age_s, torch.full_like(var, float("inf"))),
             reduce="amin",
         )
         hint_var = torch.full_like(best, 3 * self.cfg.episode.coarse_position_std_m**2)
-        hint_age = self.step_count.float().unsqueeze(-1).expand(B, M) * self.dt
+        hint_age = self.worlds.step_count.float().unsqueeze(-1).expand(B, M) * self.dt
         return pos, vel, torch.where(have, best, hint_var), torch.where(have, age, hint_age)
 
     def _assignment_candidates(self, n: int, m: int) -> torch.Tensor | None:
@@ -360,11 +360,11 @@ class TrackingEnv:
             return
         view = self._head_view(briefing=force)
         tgt_pos, _, tgt_var, _ = self._target_estimates(view)
-        agent_pos = self.ego.pos if view is None else view.member_pos
-        members_alive = self.alive if view is None else view.member_alive
+        agent_pos = self.worlds.ego.pos if view is None else view.member_pos
+        members_alive = self.worlds.alive if view is None else view.member_alive
         cost = torch.cdist(agent_pos[env_ids], tgt_pos[env_ids])  # [k, N, M]
         cost_np = cost.cpu().numpy()
-        current_np = self.task_target[env_ids].cpu().numpy()
+        current_np = self.worlds.task_target[env_ids].cpu().numpy()
         alive_np = members_alive[env_ids].cpu().numpy()
         cluster_np = self.cluster.cpu().numpy()
         tcluster_np = self.target_cluster.cpu().numpy()
@@ -406,16 +406,29 @@ class TrackingEnv:
                 local, _ = allocate_cluster(cost_np[e][np.ix_(agents, c_tgts)], local_current, hysteresis)
                 new[e, agents] = c_tgts[local]
         new_t = torch.as_tensor(new, device=self.device)
-        self.task_target[env_ids] = new_t
+        self.worlds.task_target[env_ids] = new_t
         slot, group, phase = ring_slots(agent_pos[env_ids], tgt_pos[env_ids], new_t, members_alive[env_ids])
-        self.task_slot[env_ids], self.task_group[env_ids], self.task_phase[env_ids] = slot, group, phase
+        self.worlds.task_slot[env_ids], self.worlds.task_group[env_ids], self.worlds.task_phase[env_ids] = (
+            slot,
+            group,
+            phase,
+        )
         adopt = torch.zeros(self.num_envs, self.n_agents, dtype=torch.bool, device=self.device)
-        adopt[env_ids] = True if force else self.network.learns_decision_now(self.alive)[env_ids]
+        adopt[env_ids] = True if force else self.network.learns_decision_now(self.worlds.alive)[env_ids]
         # The estimates planned with: the assignment, the tracks and what the heads know are unchanged since.
-        pos = torch.gather(tgt_pos, 1, self.task_target.unsqueeze(-1).expand(-1, -1, 3))
-        std = torch.gather(tgt_var, 1, self.task_target).div(3).sqrt()
-        phase = torch.gather(self.task_phase, 1, self.task_target)
-        self._act_on(adopt, self.task_target, self.task_slot, self.task_group, phase, pos, std, restart=not force)
+        pos = torch.gather(tgt_pos, 1, self.worlds.task_target.unsqueeze(-1).expand(-1, -1, 3))
+        std = torch.gather(tgt_var, 1, self.worlds.task_target).div(3).sqrt()
+        phase = torch.gather(self.worlds.task_phase, 1, self.worlds.task_target)
+        self._act_on(
+            adopt,
+            self.worlds.task_target,
+            self.worlds.task_slot,
+            self.worlds.task_group,
+            phase,
+            pos,
+            std,
+            restart=not force,
+        )
 
     def _act_on(
         self,
@@ -431,44 +444,21 @@ class TrackingEnv:
         """The AUVs of `mask [B, N]` act on the Local_task (target, ring slot, group, ring phase [B, N]); with
         `restart`, one whose target changed restarts its track from the head's fused estimate
         (est_pos [B, N, 3], est_std [B, N]) of its new target."""
-        changed = mask & (target != self.assignment)
-        self.assignment = torch.where(mask, target, self.assignment)
-        self.ring_slot = torch.where(mask, slot, self.ring_slot)
-        self.ring_group = torch.where(mask, group, self.ring_group)
-        self.ring_phase = torch.where(mask, phase, self.ring_phase)
+        changed = mask & (target != self.worlds.assignment)
+        self.worlds.assignment = torch.where(mask, target, self.worlds.assignment)
+        self.worlds.ring_slot = torch.where(mask, slot, self.worlds.ring_slot)
+        self.worlds.ring_group = torch.where(mask, group, self.worlds.ring_group)
+        self.worlds.ring_phase = torch.where(mask, phase, self.worlds.ring_phase)
         if restart and bool(changed.any()):
-            self.track = track_init(self.track, changed, est_pos, est_std, self.cfg.perception.tracker)
-            self.track.age_s[changed] = self.cfg.perception.tracker.fresh_age_s
+            self.worlds.track = track_init(self.worlds.track, changed, est_pos, est_std, self.cfg.perception.tracker)
+            self.worlds.track.age_s[changed] = self.cfg.perception.tracker.fresh_age_s
 
     # ------------------------------------------------------------------ checkpoints
-    _TENSOR_STATES = ("terrain", "obstacles", "current", "auv", "targets", "pid", "track", "ego")
-    _TENSORS = (
-        "hint",
-        "assignment",
-        "ring_slot",
-        "ring_group",
-        "ring_phase",
-        "prev_vel",
-        "last_action",
-        "step_count",
-        "alive",
-        "task_target",
-        "task_slot",
-        "task_group",
-        "task_phase",
-        "last_reward",
-        "last_flags",
-    )
-
     def state_dict(self) -> dict[str, Any]:
         """Everything needed to continue the B episodes in progress exactly (for training resume)."""
         if not self._initialised:
             raise RuntimeError("call reset() before state_dict()")
-        out: dict[str, Any] = {"generator": self.generator.get_state()}
-        for name in self._TENSOR_STATES:
-            out[name] = getattr(self, name).as_dict()
-        for name in self._TENSORS:
-            out[name] = getattr(self, name).clone()
+        out: dict[str, Any] = {"generator": self.generator.get_state(), "worlds": self.worlds.as_dict()}
         out["metrics"] = self.metrics.state.as_dict()
         out["network"] = self.network.state.as_dict() if self.network.state is not None else None
         if self.network.random_state() is not None:
@@ -483,10 +473,9 @@ class TrackingEnv:
             self.network.set_random_state(state["network_generator"])
         # Copies, not views: the step updates some of these in place, and a state loaded twice
         # (rollouts from one saved state, samarl.diagnostics.action_gap) must give the same worlds.
-        for name in self._TENSOR_STATES:
-            setattr(self, name, getattr(self, name).from_dict(state[name]).to(self.device).clone())
-        for name in self._TENSORS:
-            setattr(self, name, state[name].to(self.device).clone())
+        # (a checkpoint of an earlier version holds the worlds' fields at its top level)
+        worlds = self.worlds.from_dict(state["worlds"]) if "worlds" in state else from_flat(self.worlds, state)
+        self.worlds = worlds.to(self.device).clone()
         self.metrics.state = self.metrics.state.from_dict(state["metrics"]).to(self.device).clone()
         if state["network"] is not None:
             self.network.state = self.network.state.from_dict(state["network"]).to(self.device).clone()
@@ -504,7 +493,7 @@ class TrackingEnv:
 
     def _switch_off(self, env_ids: torch.Tensor, failing: torch.Tensor) -> None:
         """AUVs `failing [k, N]` of the worlds `env_ids [k]` stop; their heads re-plan the task."""
-        self.alive[env_ids] &= ~failing
+        self.worlds.alive[env_ids] &= ~failing
         self._allocate(torch.unique(env_ids))
 
     def _scheduled_faults(self, env_ids: torch.Tensor) -> torch.Tensor:
@@ -512,10 +501,10 @@ class TrackingEnv:
         fixed `failed_auvs`, the `failed_heads` LC-AUVs of lowest index, and `failed_followers`
         followers drawn at random (the draws only when some are asked for)."""
         ep, k, N = self.cfg.episode, len(env_ids), self.n_agents
-        alive = self.alive[env_ids]
+        alive = self.worlds.alive[env_ids]
         failing = torch.zeros(k, N, dtype=torch.bool, device=self.device)
         failing[:, self._failed] = True
-        heads = self.network.heads(self.alive)[env_ids] & alive
+        heads = self.network.heads(self.worlds.alive)[env_ids] & alive
         if ep.failed_heads:
             # Rank the live heads by index (others past them); the first failed_heads of each world fail.
             index = torch.arange(N, device=self.device).expand(k, N)
@@ -537,80 +526,92 @@ class TrackingEnv:
         actions = as_actions(actions, self.num_envs, self.n_agents, self.device)
         cfg = self.cfg
         if self._faults_scheduled:
-            due = torch.nonzero(self.step_count == cfg.episode.fail_at_step).squeeze(-1)
+            due = torch.nonzero(self.worlds.step_count == cfg.episode.fail_at_step).squeeze(-1)
             if len(due):
                 self._switch_off(due, self._scheduled_faults(due))
-        actions = actions.clamp(-1.0, 1.0) * self.alive.unsqueeze(-1)
+        actions = actions.clamp(-1.0, 1.0) * self.worlds.alive.unsqueeze(-1)
         approach_before = self._approach_distance()  # the approach shaping's Phi(s), with the assignment in force
 
         # Execution layer: setpoints -> PID -> thrust/torque -> dynamics with the current (docs/environment.md: Execution).
-        current = self.current
+        current = self.worlds.current
         executed = self.execution.step(
-            self.auv,
-            self.pid,
+            self.worlds.auv,
+            self.worlds.pid,
             actions,
             current.velocity_field(),
-            self.ego.current if self.cfg.execution.current_compensation else None,
+            self.worlds.ego.current if self.cfg.execution.current_compensation else None,
             self.dt,
         )
-        self.auv, self.pid, flags = executed.state, executed.pid, executed.flags
+        self.worlds.auv, self.worlds.pid, flags = executed.state, executed.pid, executed.flags
         # The obstacle distances and the seafloor under the AUVs serve the collision check and, where
         # no collision moved an AUV, the clearance and the obstacle observation of this step.
-        sdf, floor = self.obstacles.signed_distance(self.auv.pos), self.terrain.floor_z(self.auv.pos)
+        sdf, floor = (
+            self.worlds.obstacles.signed_distance(self.worlds.auv.pos),
+            self.worlds.terrain.floor_z(self.worlds.auv.pos),
+        )
         collisions = detect_collisions(
-            self.auv.pos,
+            self.worlds.auv.pos,
             cfg.world.auv.collision_radius_m,
-            self.obstacles,
-            self.terrain,
+            self.worlds.obstacles,
+            self.worlds.terrain,
             self.arena_size,
-            self.alive,
+            self.worlds.alive,
             obstacle_sdf=sdf,
             floor_z=floor,
         )
-        self.auv = resolve_collisions(self.auv, collisions, self.obstacles, self.terrain, self.arena_size)
+        self.worlds.auv = resolve_collisions(
+            self.worlds.auv, collisions, self.worlds.obstacles, self.worlds.terrain, self.arena_size
+        )
         moved = torch.nonzero(collisions.any.any(dim=-1)).squeeze(-1)
         if 2 * len(moved) > self.num_envs:
             # Most worlds: recompute them all, without the gathers and scatters (a world that did not
             # move gets the same values again).
-            sdf, floor = self.obstacles.signed_distance(self.auv.pos), self.terrain.floor_z(self.auv.pos)
+            sdf, floor = (
+                self.worlds.obstacles.signed_distance(self.worlds.auv.pos),
+                self.worlds.terrain.floor_z(self.worlds.auv.pos),
+            )
         elif len(moved):
-            sdf[moved] = self.obstacles.select(moved).signed_distance(self.auv.pos[moved])
-            floor[moved] = self.terrain.floor_z(self.auv.pos[moved], moved)
-        self.current = self.current.step(self.dt, self.generator)
-        self.targets = step_targets(
-            self.targets,
-            self.auv.pos,
-            self.obstacles,
-            self.terrain,
+            sdf[moved] = self.worlds.obstacles.select(moved).signed_distance(self.worlds.auv.pos[moved])
+            floor[moved] = self.worlds.terrain.floor_z(self.worlds.auv.pos[moved], moved)
+        self.worlds.current = self.worlds.current.step(self.dt, self.generator)
+        self.worlds.targets = step_targets(
+            self.worlds.targets,
+            self.worlds.auv.pos,
+            self.worlds.obstacles,
+            self.worlds.terrain,
             self.arena_size,
             self.dt,
             cfg.world.targets,
             self.generator,
-            auv_alive=self.alive,
+            auv_alive=self.worlds.alive,
         )
-        self.step_count += 1
+        self.worlds.step_count += 1
         self._update_obstacle_view(sdf, floor)
 
         # Perception and communication.
-        self.ego = ego_estimate(
-            self.auv.pos, self.auv.vel_ground, self.auv.vel_water, cfg.perception.ego, self.generator
+        self.worlds.ego = ego_estimate(
+            self.worlds.auv.pos,
+            self.worlds.auv.vel_ground,
+            self.worlds.auv.vel_water,
+            cfg.perception.ego,
+            self.generator,
         )
         net = self._sense_and_communicate()
         # The heads re-plan on their period, and when a head changed or lost sight of a member.
-        replan = (self.step_count % self._alloc_period_steps == 0) | net.replan
+        replan = (self.worlds.step_count % self._alloc_period_steps == 0) | net.replan
         if bool(replan.any()):
             self._allocate(torch.nonzero(replan).squeeze(-1))
 
         # Reward. The pairwise geometry runs batch-last ([N, N, B], see world.tensorops.batch_last).
         dist = self._dist_to_target()
-        pos = batch_last(self.auv.pos)  # [3, N, B]
-        live = batch_last(as_float(self.alive))  # [N, B]
-        pair = pairwise_squared_distances(self.auv.pos).sqrt_()  # [N, N, B]
+        pos = batch_last(self.worlds.auv.pos)  # [3, N, B]
+        live = batch_last(as_float(self.worlds.alive))  # [N, B]
+        pair = pairwise_squared_distances(self.worlds.auv.pos).sqrt_()  # [N, N, B]
         live_pair = live[:, None] * live[None] * self._apart
-        assignment = batch_last(self.assignment)
+        assignment = batch_last(self.worlds.assignment)
         same = torch.eq(assignment[:, None], assignment[None], out=torch.empty_like(pair)).mul_(live_pair)
         group = reverse_dims(same.sum(0) + 1.0)  # [B, N]
-        tgt_vel = torch.gather(self.targets.vel, 1, self.assignment.unsqueeze(-1).expand(-1, -1, 3))
+        tgt_vel = torch.gather(self.worlds.targets.vel, 1, self.worlds.assignment.unsqueeze(-1).expand(-1, -1, 3))
         reward = compute_reward(
             dist_m=dist,
             approach_before_m=approach_before,
@@ -619,31 +620,31 @@ class TrackingEnv:
             same_target=reverse_dims(same),
             teammates=reverse_dims(live_pair),
             group_size=group,
-            vel=self.auv.vel_ground,
-            prev_vel=self.prev_vel,
+            vel=self.worlds.auv.vel_ground,
+            prev_vel=self.worlds.prev_vel,
             target_vel=tgt_vel,
             collided=collisions.any,
-            alive=self.alive,
+            alive=self.worlds.alive,
             cfg=cfg.reward,
             v_max=self.v_max,
             a_max=cfg.world.auv.max_accel_m_s2,
             dt=self.dt,
         )
-        self.prev_vel = self.auv.vel_ground.clone()
-        self.last_action = actions
-        self.last_reward = reward.total
+        self.worlds.prev_vel = self.worlds.auv.vel_ground.clone()
+        self.worlds.last_action = actions
+        self.worlds.last_reward = reward.total
 
         # Flags raised by the environment on top of the autopilot's saturation bits.
         clearance = self._clearance()
-        flags = raise_flag(flags, ErrorFlag.TARGET_LOST, self.track.age_s > cfg.perception.tracker.fresh_age_s)
+        flags = raise_flag(flags, ErrorFlag.TARGET_LOST, self.worlds.track.age_s > cfg.perception.tracker.fresh_age_s)
         flags = raise_flag(flags, ErrorFlag.COLLISION_RISK, clearance < cfg.execution.collision_risk_m)
         flags = raise_flag(flags, ErrorFlag.COLLIDED, collisions.any)
-        flags = raise_flag(flags, ErrorFlag.FAULT, ~self.alive)
-        self.last_flags = flags
+        flags = raise_flag(flags, ErrorFlag.FAULT, ~self.worlds.alive)
+        self.worlds.last_flags = flags
 
         # Metrics.
         far = 1e30  # stands for "no live AUV" in the minima below
-        tgt = batch_last(self.targets.pos)  # [3, M, B]
+        tgt = batch_last(self.worlds.targets.pos)  # [3, M, B]
         tgt_d2 = sum(((pos[c, :, None] - tgt[c, None]) ** 2 for c in range(3)), (1.0 - live[:, None]) * far)
         nearest = tgt_d2.amin(0)  # [M, B] squared distance from each target to its nearest live AUV
         target_nearest = torch.where(nearest < 0.5 * far, nearest, math.inf).sqrt_().t()
@@ -651,8 +652,8 @@ class TrackingEnv:
         spacing = torch.where(spacing < 0.5 * far, spacing, math.inf)
         comps = torch.stack([reward.components[c] for c in COMPONENTS], -1)
         self.metrics.update(
-            self.step_count - 1,
-            dist + torch.where(self.alive, 0.0, math.inf),
+            self.worlds.step_count - 1,
+            dist + torch.where(self.worlds.alive, 0.0, math.inf),
             target_nearest,
             spacing,
             collisions.any,
@@ -664,8 +665,8 @@ class TrackingEnv:
             net.naive_bits,
         )
 
-        truncated = self.step_count >= self.max_steps
-        terminated = ~self.alive.any(-1)
+        truncated = self.worlds.step_count >= self.max_steps
+        terminated = ~self.worlds.alive.any(-1)
         if cfg.episode.terminate_on_collision:
             terminated = terminated | collisions.any.any(-1)
         info: dict[str, Any] = {
@@ -678,11 +679,11 @@ class TrackingEnv:
             },
             "error_flags": flags,
             "dist_to_target": dist,
-            "assignment": self.assignment.clone(),
+            "assignment": self.worlds.assignment.clone(),
             "roles": net.roles,
-            "alive": self.alive.clone(),
+            "alive": self.worlds.alive.clone(),
             "reward_components": reward.components,
-            "scene_label_inputs": {"clearance_m": clearance, "estimate_age_s": self.track.age_s.clone()},
+            "scene_label_inputs": {"clearance_m": clearance, "estimate_age_s": self.worlds.track.age_s.clone()},
         }
         result = self._observe(
             reward.total,
@@ -723,23 +724,23 @@ class TrackingEnv:
             if name not in measured
         }
         return NetworkInput(
-            time_s=self.step_count.float() * self.dt,
-            pos_est=self.ego.pos,
-            vel_est=self.ego.vel_ground,
-            true_pos=self.auv.pos,
-            alive=self.alive,
-            det_target=self.assignment,
-            head_assignment=self.task_target,
-            head_ring_slot=self.task_slot,
-            head_ring_group=self.task_group,
-            head_ring_phase=self.task_phase,
+            time_s=self.worlds.step_count.float() * self.dt,
+            pos_est=self.worlds.ego.pos,
+            vel_est=self.worlds.ego.vel_ground,
+            true_pos=self.worlds.auv.pos,
+            alive=self.worlds.alive,
+            det_target=self.worlds.assignment,
+            head_assignment=self.worlds.task_target,
+            head_ring_slot=self.worlds.task_slot,
+            head_ring_group=self.worlds.task_group,
+            head_ring_phase=self.worlds.task_phase,
             head_est_pos=est_pos,
             head_est_vel=est_vel,
             head_est_std=est_var.clamp(min=0).div(3).sqrt(),
             head_est_age_s=est_age,
-            instant_reward=self.last_reward,
-            error_flags=self.last_flags,
-            obstacles=self.obstacles,
+            instant_reward=self.worlds.last_reward,
+            error_flags=self.worlds.last_flags,
+            obstacles=self.worlds.obstacles,
             **{**nothing, **measured},
         )
 
@@ -750,14 +751,14 @@ class TrackingEnv:
         reports), so sonar, shadowing and fusion cost O(B*N), not O(B*N*M).
         """
         cfg, B, N = self.cfg, self.num_envs, self.n_agents
-        assign = self.assignment
-        tgt = torch.gather(self.targets.pos, 1, assign.unsqueeze(-1).expand(B, N, 3))  # [B, N, 3]
-        blocked = self.obstacles.path_blocked(self.auv.pos, tgt)  # [B, N] sonar shadowing
+        assign = self.worlds.assignment
+        tgt = torch.gather(self.worlds.targets.pos, 1, assign.unsqueeze(-1).expand(B, N, 3))  # [B, N, 3]
+        blocked = self.worlds.obstacles.path_blocked(self.worlds.auv.pos, tgt)  # [B, N] sonar shadowing
         # The sonar functions take [B, N] observers x [B, M] targets; pair them as B*N worlds of 1 x 1.
         flat = (B * N, 1)
-        observer, target = self.auv.pos.reshape(*flat, 3), tgt.view(*flat, 3)
+        observer, target = self.worlds.auv.pos.reshape(*flat, 3), tgt.view(*flat, 3)
         geometry = sonar_geometry(observer, target)
-        alive, shadow = self.alive.view(*flat), blocked.view(*flat, 1)
+        alive, shadow = self.worlds.alive.view(*flat), blocked.view(*flat, 1)
         det = active_sonar(
             observer, target, cfg.perception.active, self.generator, alive=alive, blocked=shadow, geometry=geometry
         )
@@ -765,12 +766,12 @@ class TrackingEnv:
         # World-frame measurement: own position estimate + measured relative position.
         rel_pos = reshape_batch(det.rel_pos, B, N).contiguous()
         R = reshape_batch(det.rel_cov, B, N, k=2) + cfg.perception.ego.position_std_m**2 * self._eye3
-        info, info_vec = information_form(self.ego.pos + rel_pos, R)
+        info, info_vec = information_form(self.worlds.ego.pos + rel_pos, R)
         inp = self._network_input(det_info=info, det_info_vec=info_vec, det_valid=detected, det_rel_pos=rel_pos)
         net = self.network.exchange(inp)
         # Act on the Local_task received; a new target restarts the track from the head's estimate.
         self._act_on(
-            self.alive,
+            self.worlds.alive,
             net.assignment,
             net.ring_slot,
             net.ring_group,
@@ -779,7 +780,7 @@ class TrackingEnv:
             net.task_std,
             restart=True,
         )
-        own_valid = detected & (self.assignment == assign)  # own ping is about the task acted on
+        own_valid = detected & (self.worlds.assignment == assign)  # own ping is about the task acted on
         own = own_valid.view(torch.uint8).to(info.dtype)
         valid = own_valid | net.target_info_valid
         z_comb, R_comb = from_information_form(
@@ -787,21 +788,23 @@ class TrackingEnv:
             torch.addcmul(net.target_info_vec, info_vec, own.view(B, N, 1)),
             valid,
         )
-        self.track = kf_predict(self.track, self.dt, cfg.perception.tracker)
-        self.track = kf_update_position(self.track, z_comb, R_comb, valid)
+        self.worlds.track = kf_predict(self.worlds.track, self.dt, cfg.perception.tracker)
+        self.worlds.track = kf_update_position(self.worlds.track, z_comb, R_comb, valid)
         if cfg.perception.passive.enabled:
             pas = passive_sonar(
                 observer, target, cfg.perception.passive, self.generator, alive=alive, blocked=shadow, geometry=geometry
             )
             pas_valid = pas.detected.view(B, N) & ~valid
             sigma = math.radians(cfg.perception.passive.sigma_bearing_deg)
-            self.track = kf_update_bearing(self.track, self.ego.pos, pas.bearing.view(B, N), sigma, pas_valid)
+            self.worlds.track = kf_update_bearing(
+                self.worlds.track, self.worlds.ego.pos, pas.bearing.view(B, N), sigma, pas_valid
+            )
         return net
 
     # ------------------------------------------------------------------ geometry helpers
     def _dist_to_target(self) -> torch.Tensor:
-        tgt = torch.gather(self.targets.pos, 1, self.assignment.unsqueeze(-1).expand(-1, -1, 3))
-        return (self.auv.pos - tgt).norm(dim=-1)  # [B, N]
+        tgt = torch.gather(self.worlds.targets.pos, 1, self.worlds.assignment.unsqueeze(-1).expand(-1, -1, 3))
+        return (self.worlds.auv.pos - tgt).norm(dim=-1)  # [B, N]
 
     def _approach_distance(self, dist: torch.Tensor | None = None) -> torch.Tensor:
         """The distance the approach shaping's potential reads, [B, N]: |d - d_target| to the ring
@@ -811,9 +814,9 @@ class TrackingEnv:
         if self.cfg.reward.approach_to == "ring":
             return ((self._dist_to_target() if dist is None else dist) - d_target).abs()
         angle = self._slot_angle()
-        tgt = torch.gather(self.targets.pos, 1, self.assignment.unsqueeze(-1).expand(-1, -1, 3))
+        tgt = torch.gather(self.worlds.targets.pos, 1, self.worlds.assignment.unsqueeze(-1).expand(-1, -1, 3))
         offset = torch.stack([torch.cos(angle), torch.sin(angle), torch.zeros_like(angle)], -1).mul_(d_target)
-        return (self.auv.pos - tgt - offset).norm(dim=-1)
+        return (self.worlds.auv.pos - tgt - offset).norm(dim=-1)
 
     def _wall_offsets(self, pos: torch.Tensor) -> torch.Tensor:
         """Signed distance to the nearer x and y walls (positive inside), [B, N, 2]: half - x for
@@ -824,13 +827,13 @@ class TrackingEnv:
     def _update_obstacle_view(self, sdf: torch.Tensor | None = None, floor: torch.Tensor | None = None) -> None:
         """Nearest obstacle of every AUV (distance [B, N], unit direction [B, N, 3]) and the seafloor
         z under it [B, N], once per step; `sdf`, `floor`: the AUVs' signed distances and seafloor, if known."""
-        self._obstacle_near = self.obstacles.nearest(self.auv.pos, sdf)
-        self._floor = self.terrain.floor_z(self.auv.pos) if floor is None else floor
+        self._obstacle_near = self.worlds.obstacles.nearest(self.worlds.auv.pos, sdf)
+        self._floor = self.worlds.terrain.floor_z(self.worlds.auv.pos) if floor is None else floor
 
     def _clearance(self) -> torch.Tensor:
         """Distance to the nearest obstacle, seafloor or wall, [B, N]."""
         obs_d, _ = self._obstacle_near
-        x, y, z = channels_first(self.auv.pos, 1)
+        x, y, z = channels_first(self.worlds.auv.pos, 1)
         altitude = z - self._floor
         half = self.arena_size / 2.0
         wall = torch.minimum((half - x.abs()).abs_(), (half - y.abs()).abs_())
@@ -839,12 +842,15 @@ class TrackingEnv:
     def ring_points(self) -> torch.Tensor:
         """Each AUV's ring slot point around its target's estimate, [B, N, 3] (from Local_task)."""
         angle = self._slot_angle()
-        est = self.track.x[..., :3]
+        est = self.worlds.track.x[..., :3]
         d = self.cfg.reward.d_target_m
         return est + d * torch.stack([torch.cos(angle), torch.sin(angle), torch.zeros_like(angle)], -1)
 
     def _slot_angle(self) -> torch.Tensor:
-        return self.ring_phase + 2 * math.pi * self.ring_slot.float() / self.ring_group.clamp(min=1).float()
+        return (
+            self.worlds.ring_phase
+            + 2 * math.pi * self.worlds.ring_slot.float() / self.worlds.ring_group.clamp(min=1).float()
+        )
 
     # ------------------------------------------------------------------ observation
     def _observe(
@@ -867,13 +873,13 @@ class TrackingEnv:
         if clearance is None:
             clearance = self._clearance()
         obs = self._observation(net)
-        if not bool(self.alive.all()):  # a lost AUV observes zeros (times 1 would change nothing)
-            obs.mul_(as_float(self.alive).unsqueeze(-1))
+        if not bool(self.worlds.alive.all()):  # a lost AUV observes zeros (times 1 would change nothing)
+            obs.mul_(as_float(self.worlds.alive).unsqueeze(-1))
         state = self._global_state(net.topology)
         dist = self._dist_to_target()
         scene = label_scenes(
             clearance,
-            self.track.age_s,
+            self.worlds.track.age_s,
             dist,
             obstacle_range_m=cfg.episode.scene_obstacle_range_m,
             fresh_age_s=cfg.perception.tracker.fresh_age_s,
@@ -899,7 +905,7 @@ class TrackingEnv:
 
     def _observation(self, net: NetworkOutput) -> torch.Tensor:
         cfg = self.cfg
-        auv, ego, track = self.auv, self.ego, self.track
+        auv, ego, track = self.worlds.auv, self.worlds.ego, self.worlds.track
         half = self.arena_size / 2.0
         depth_scale = cfg.world.arena.depth_max_m
         column = lambda t: t.unsqueeze(-1)  # noqa: E731  [B, N] -> [B, N, 1]
@@ -919,7 +925,9 @@ class TrackingEnv:
             "own_heading": (column(auv.yaw.cos()), column(auv.yaw.sin())),
             "own_pitch": column(auv.pitch / math.radians(cfg.world.auv.max_pitch_deg)),
             "own_depth": column(ego_z / -depth_scale),
-            "own_altitude": column(((ego_z - self.terrain.floor_z(ego.pos)) / CLEARANCE_SCALE_M).clamp_(max=2.0)),
+            "own_altitude": column(
+                ((ego_z - self.worlds.terrain.floor_z(ego.pos)) / CLEARANCE_SCALE_M).clamp_(max=2.0)
+            ),
             "own_position": (ego.pos[..., :2] / half, column(ego_z / depth_scale)),
             "target_rel_pos": rel_t / DIST_SCALE_M,
             "target_rel_vel": (track.x[..., 3:] - ego.vel_ground) / self.v_max,
@@ -931,7 +939,7 @@ class TrackingEnv:
             "obstacle": (obs_dir, column((obs_d / CLEARANCE_SCALE_M).clamp_(max=2.0))),
             "wall": (self._wall_offsets(ego.pos) / DIST_SCALE_M).clamp_(-2.0, 2.0),
             "current": ego.current / CURRENT_SCALE_M_S,
-            "last_action": self.last_action,
+            "last_action": self.worlds.last_action,
         }
         return self.layout.build(parts)
 
@@ -942,7 +950,7 @@ class TrackingEnv:
         k = min(K, N - 1) if N > 1 else 0
         if k == 0:
             return torch.zeros(B, N, 8 * K, device=self.device)
-        ego, unknown = self.ego, 1e30
+        ego, unknown = self.worlds.ego, 1e30
         own_bl = batch_last(ego.pos)  # [3, N, B]
         if net.neighbor_pos.stride(1) == 0:  # every AUV's table the same rows (see `pick`)
             # The same sums batch-last, [N (j), N (i), B], from the [3, N, B] positions.
@@ -999,20 +1007,20 @@ class TrackingEnv:
         half = self.arena_size / 2.0
         depth = cfg.world.arena.depth_max_m
         scale = constant((half, half, depth), None, self.device)
-        auv = self.auv
-        onehot = torch.nn.functional.one_hot(self.assignment, self.n_targets).float()
+        auv = self.worlds.auv
+        onehot = torch.nn.functional.one_hot(self.worlds.assignment, self.n_targets).float()
         per_auv = torch.cat(
             [
                 auv.pos / scale,
                 auv.vel_ground / self.v_max,
                 torch.stack([torch.cos(auv.yaw), torch.sin(auv.yaw), auv.pitch], -1),
-                self.alive.float().unsqueeze(-1),
+                self.worlds.alive.float().unsqueeze(-1),
                 onehot,
             ],
             -1,
         )  # [B, N, 10 + M]
-        per_tgt = torch.cat([self.targets.pos / scale, self.targets.vel / self.v_max], -1)  # [B, M, 6]
-        ob = self.obstacles
+        per_tgt = torch.cat([self.worlds.targets.pos / scale, self.worlds.targets.vel / self.v_max], -1)  # [B, M, 6]
+        ob = self.worlds.obstacles
         per_obs = torch.cat(
             [
                 ob.center / scale,
@@ -1022,14 +1030,12 @@ class TrackingEnv:
             ],
             -1,
         ) * ob.active.float().unsqueeze(-1)  # [B, K, 6]
-        time_frac = (self.step_count.float() / self.max_steps).unsqueeze(-1)
-        return torch.cat(
-            [
-                per_auv.flatten(1),
-                per_tgt.flatten(1),
-                per_obs.flatten(1),
-                topology.float().flatten(1),
-                time_frac,
-            ],
-            -1,
-        )
+        time_frac = (self.worlds.step_count.float() / self.max_steps).unsqueeze(-1)
+        parts = {
+            "auvs": per_auv.flatten(1),
+            "targets": per_tgt.flatten(1),
+            "obstacles": per_obs.flatten(1),
+            "topology": topology.float().flatten(1),
+            "time": time_frac,
+        }
+        return torch.cat([parts[name] for name, _ in self._state_layout], -1)

@@ -58,10 +58,10 @@ class _Recorder:
 
     def add(self, env: TrackingEnv, result) -> None:
         f = self.frames
-        f["auv_pos"].append(env.auv.pos.cpu().numpy())
-        f["target_pos"].append(env.targets.pos.cpu().numpy())
-        f["assignment"].append(env.assignment.cpu().numpy())
-        f["alive"].append(env.alive.cpu().numpy())
+        f["auv_pos"].append(env.worlds.auv.pos.cpu().numpy())
+        f["target_pos"].append(env.worlds.targets.pos.cpu().numpy())
+        f["assignment"].append(env.worlds.assignment.cpu().numpy())
+        f["alive"].append(env.worlds.alive.cpu().numpy())
         f["ring_points"].append(env.ring_points().cpu().numpy())
         f["scene"].append(result.scene.cpu().numpy())
         f["topology"].append(result.topology.cpu().numpy())

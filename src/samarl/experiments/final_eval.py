@@ -297,7 +297,7 @@ def write_episode_replay(
     traj = read_npz(run_dir / TRAJECTORIES, required=RECORDED)
     env = TrackingEnv(read_scenario(run_dir), num_envs=episodes, device=device, seed=seed)
     env.reset(seed=seed)
-    if not np.array_equal(env.auv.pos.cpu().numpy(), traj["auv_pos"][0]):
+    if not np.array_equal(env.worlds.auv.pos.cpu().numpy(), traj["auv_pos"][0]):
         raise RunError(
             f"{run_dir / TRAJECTORIES} does not start in the worlds of seed {seed} that eval_final.json "
             f"names; evaluate again (`samarl eval`)"

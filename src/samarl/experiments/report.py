@@ -174,7 +174,7 @@ def snapshot_scene(run: Run):
     worlds = traj["auv_pos"].shape[1]
     env = TrackingEnv(cfg, num_envs=worlds, seed=seed)
     env.reset(seed=seed)
-    if not np.allclose(env.auv.pos.cpu().numpy(), traj["auv_pos"][0], atol=1e-3):
+    if not np.allclose(env.worlds.auv.pos.cpu().numpy(), traj["auv_pos"][0], atol=1e-3):
         raise ReportError(
             f"{path}: the worlds regenerated from scenario.json with seed {seed} do not start where "
             "the recording starts, so terrain and obstacles cannot be drawn"

@@ -435,6 +435,10 @@ def _check_same_settings(sweep_dir: Path, grid: Grid) -> None:
         return
     before = read_json(path)["grid"]
     now = grid.record()
+    # An algorithm's own settings define only its runs: they may change while it has none here.
+    ran = {p.name for p in sweep_dir.iterdir() if p.is_dir() and not p.name.startswith(("_", "."))}
+    before = {**before, "per_algo": {a: v for a, v in before.get("per_algo", {}).items() if a in ran}}
+    now = {**now, "per_algo": {a: v for a, v in now.get("per_algo", {}).items() if a in ran}}
     changed = [k for k in now if k not in AXES and before.get(k) != now[k]]
     if changed:
         details = "; ".join(f"{k}: {before.get(k)!r} then, {now[k]!r} now" for k in changed)

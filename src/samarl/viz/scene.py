@@ -33,14 +33,14 @@ class SceneData:
 
 def scene_from_episode(env, traj: dict[str, np.ndarray], index: int = 0, title: str = "") -> SceneData:
     """Pick world `index` of a batched env and its recorded trajectory (see experiments.evaluate)."""
-    ob = env.obstacles
+    ob = env.worlds.obstacles
     active = ob.active[index].cpu().numpy()
     cluster = env.cluster.cpu().numpy()
     role = np.zeros(len(cluster), dtype=np.int64)
     role[np.unique(cluster, return_index=True)[1]] = 1  # the first AUV of each cluster heads it
     return SceneData(
         arena_size_m=env.arena_size,
-        terrain_depth=env.terrain.heights[index].cpu().numpy(),
+        terrain_depth=env.worlds.terrain.heights[index].cpu().numpy(),
         obstacle_center=ob.center[index].cpu().numpy()[active],
         obstacle_radius=ob.radius[index].cpu().numpy()[active],
         obstacle_is_cylinder=ob.is_cylinder[index].cpu().numpy()[active],
