@@ -13,6 +13,7 @@ from hypothesis import strategies as st
 
 from beacon_strategies import assert_close_to_quantised, beacons, loc_replies
 from samarl.comms import beacons as bc
+from samarl.comms.beacons import codec as beacon_codec
 from samarl.comms.crc import crc16_ccitt_false
 from samarl.execution.flags import ErrorFlag
 
@@ -263,5 +264,5 @@ SPEC_FIELDS = {
 @pytest.mark.parametrize("name", sorted(SPEC_FIELDS))
 def test_every_field_of_spec_section_5_has_bits_in_its_beacon(name):
     beacon, prefix = SPEC_FIELDS[name]
-    paths = [path for path, *_ in bc._rows(bc.LAYOUTS[beacon], "", "")]
+    paths = [path for path, *_ in beacon_codec._rows(bc.LAYOUTS[beacon], "", "")]
     assert any(p == prefix or (prefix.endswith(".") and p.startswith(prefix)) for p in paths), (name, paths)
