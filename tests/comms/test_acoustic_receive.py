@@ -1,5 +1,5 @@
 """`AcousticNetwork._receive` and the BPSK shortcut of `packet_success_probability` give exactly what
-their straightforward formulations give."""
+their straightforward formulations give (the reception's: `samarl.comms.reference`)."""
 
 from __future__ import annotations
 
@@ -10,84 +10,11 @@ import torch
 
 import samarl
 from samarl.comms import channel as ch
-from samarl.comms.acoustic import (
-    _R_INFO,
-    _R_POS,
-    _R_TARGET,
-    _R_VALID,
-    _R_VEL,
-    _R_Z,
-    _T_EST,
-    _T_GROUP,
-    _T_PHASE,
-    _T_SLOT,
-    _T_TARGET,
-    LOC_REPLY,
-    LOC_REQUEST,
-    AcousticNetwork,
-)
+from samarl.comms.acoustic import _R_INFO, _R_VALID, _R_Z, AcousticNetwork
+from samarl.comms.reference import reference_receive
 from samarl.tensorstate import TensorState
 
 ALOHA = {"network": {"schedule": {"mac": "aloha"}}}
-
-
-def reference_receive(net, t, advance):
-    """Every due reception from one `nonzero` of the whole [B, S, R] table, filtered by kind."""
-    st, B, N, M = net.state, net.num_envs, net.n_agents, net.n_targets
-    window = (st.buf_complete_s > (t - net.dt).view(B, 1, 1)) & (st.buf_complete_s <= t.view(B, 1, 1))
-    db, ds, dr = (st.buf_delivered & window & advance.view(B, 1, 1)).nonzero(as_tuple=True)
-    kind, dsnd, dstamp, dc = net.slot_kind[ds], st.buf_sender[db, ds], st.buf_send_s[db, ds], net.slot_cluster[ds]
-    to_agent = dr < N
-
-    m = ((kind == LOC_REQUEST) & to_agent & (net.node_cluster[dr] == dc)).nonzero(as_tuple=True)[0]
-    b1, r1, s1 = db[m], dr[m], dsnd[m]
-    row = st.buf_task[b1, dc[m], net.member_index[r1]]
-    st.task_target[b1, r1] = row[:, _T_TARGET].long()
-    st.task_slot[b1, r1] = row[:, _T_SLOT].long()
-    st.task_group[b1, r1] = row[:, _T_GROUP].long()
-    st.task_phase[b1, r1] = row[:, _T_PHASE]
-    est = row[:, _T_EST].clone()
-    est[:, 7] = est[:, 7] + (t[b1] - dstamp[m])
-    st.task_est[b1, r1] = est
-    st.known_head[b1, r1] = s1
-    st.head_heard_s[b1, r1] = torch.where(s1 == st.head[b1, dc[m]], dstamp[m], st.head_heard_s[b1, r1])
-
-    m = (((kind == LOC_REPLY) | (kind == LOC_REQUEST)) & to_agent).nonzero(as_tuple=True)[0]
-    bn, rn, sn = db[m], dr[m], dsnd[m]
-    st.nb_pos[bn, rn, sn] = st.buf_reply[bn, ds[m]][:, _R_POS]
-    st.nb_vel[bn, rn, sn] = st.buf_reply[bn, ds[m]][:, _R_VEL]
-    st.nb_stamp_s[bn, rn, sn] = dstamp[m]
-    st.nb_known[bn, rn, sn] = True
-
-    m = ((kind == LOC_REPLY) & to_agent).nonzero(as_tuple=True)[0]
-    b2, r2, stamp2 = db[m], dr[m], dstamp[m]
-    content = st.buf_reply[b2, ds[m]]
-    det, target = content[:, _R_VALID] > 0.5, content[:, _R_TARGET].long()
-    info_k, z = content[:, _R_INFO].unflatten(-1, (3, 3)), content[:, _R_Z]
-    vec_k = (info_k @ z.unsqueeze(-1)).squeeze(-1)
-    use = (det & (target == st.task_target[b2, r2])).float()
-    info = torch.zeros(B, N, 3, 3).index_put_((b2, r2), info_k * use[:, None, None], accumulate=True)
-    vec = torch.zeros(B, N, 3).index_put_((b2, r2), vec_k * use[:, None], accumulate=True)
-    count = torch.zeros(B, N).index_put_((b2, r2), use, accumulate=True)
-    w = det.float() * torch.diagonal(info_k, dim1=-2, dim2=-1).sum(-1) / 3.0
-    key = (b2 * N + r2) * M + target
-    w_sum = torch.zeros(B * N * M).index_add_(0, key, w)
-    wz_sum = torch.zeros(B * N * M, 3).index_add_(0, key, w.unsqueeze(-1) * z)
-    newest = torch.full((B * N * M,), -math.inf).scatter_reduce(0, key, torch.where(det, stamp2, -math.inf), "amax")
-    got = (w_sum > 0).view(B, N, M)
-    st.fix_pos = torch.where(
-        got.unsqueeze(-1), (wz_sum / w_sum.clamp(min=1e-12).unsqueeze(-1)).view(B, N, M, 3), st.fix_pos
-    )
-    st.fix_var = torch.where(got, (1.0 / w_sum.clamp(min=1e-12)).view(B, N, M), st.fix_var)
-    st.fix_stamp_s = torch.where(got, newest.view(B, N, M), st.fix_stamp_s)
-
-    reception = torch.zeros(B, N, dtype=torch.bool)
-    m = ((kind == LOC_REPLY) & (dr == st.head[db, dc])).nonzero(as_tuple=True)[0]
-    reception[db[m], dsnd[m]] = True
-    topology = torch.eye(N, dtype=torch.bool).repeat(B, 1, 1)
-    m = (to_agent & (dsnd < N)).nonzero(as_tuple=True)[0]
-    topology[db[m], dr[m], dsnd[m]] = True
-    return topology, reception, info, vec, count > 0
 
 
 def _same(a, b) -> bool:

@@ -195,6 +195,31 @@ class AcousticState(TensorState):
     deaf: torch.Tensor | None = None  # [B, R] bool, the receiver is in a deaf spell (network.loss.burst; else None)
 
 
+@dataclasses.dataclass
+class _DuePackets:
+    """The packets (world, slot) of this step with a due reception, in ascending b * S + s order."""
+
+    due: torch.Tensor  # [B * S, R] 0/1: reception of packet (b, s) at receiver r ends in this step
+    packet: torch.Tensor  # [P] long: b * S + s
+    slot: torch.Tensor  # [P] long
+    world: torch.Tensor  # [P] long
+    kind: torch.Tensor  # [P] BeaconType code
+    sender: torch.Tensor  # [P] long
+    sent_at: torch.Tensor  # [P] time stamp
+    cluster_row: torch.Tensor  # [P] long: (world, cluster of the slot) in [B * C]
+    n_agents: int
+
+    def receptions(
+        self, chosen: torch.Tensor, mask: torch.Tensor | None = None
+    ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """The due receptions among the AUVs (times `mask` [len(chosen), N]) of the packets `chosen`
+        (indices into `packet`), in (world, slot, receiver) order: (index into `packet`, index into
+        `chosen`, receiving AUV) for each."""
+        rows = self.due[:, : self.n_agents].index_select(0, self.packet.index_select(0, chosen))
+        local, auv = (rows if mask is None else rows.mul_(mask)).nonzero(as_tuple=True)
+        return chosen.index_select(0, local), local, auv
+
+
 class AcousticNetwork(Network):
     """The beacon network over the acoustic channel. Build with `make_network` (network.kind = "acoustic")."""
 
@@ -895,123 +920,158 @@ class AcousticNetwork(Network):
         """Apply the packets whose reception ends in this step. Returns topology [B, N, N],
         reception [B, N] and the received information on every AUV's target ([B, N, 3, 3], [B, N, 3], [B, N]).
 
-        Works on the packets (world, slot) with a due reception: each group of receptions
+        The protocol's steps are those of the readable reference, `samarl.comms.reference`
+        (Local_task, neighbour tables, detections, what the step heard); this is its fast form.
+        It works on the packets (world, slot) with a due reception: each group of receptions
         (Loc_Request to its cluster, Loc_Reply / Loc_Request to the AUVs, ...) is a `nonzero` of its
         packets' due rows, the same receptions in the same (world, slot, receiver) order as the
         whole [B, S, R] table's, and a packet's content and weights are computed once, with the same
         float operations. So every write (last one wins) and every sum (in index order, from 0) is
         that of a pass over all receptions; receptions left out of a sum add exact zeros (0 * a
-        finite value; a packet with a non-finite one keeps them all).
+        finite value; a packet with a non-finite one keeps them all). tests/comms/test_acoustic_receive.py
+        checks the two against each other bit for bit.
         """
-        st, B, N, M, dev = self.state, self.num_envs, self.n_agents, self.n_targets, self.device
-        S, R, C, W = self.S, self.R, self.n_clusters, REPLY_WIDTH
-        bc = st.buf_complete_s
+        due = self._due_packets(t, advance)
+        self._take_local_tasks(due, t)
+        heard_pairs = self._update_neighbour_tables(due)
+        info, vec, used = self._fuse_detections(due)
+        return self._decoded_links(due, heard_pairs), self._head_receptions(due), info, vec, used
+
+    def _due_packets(self, t: torch.Tensor, advance: torch.Tensor) -> _DuePackets:
+        st, B, S = self.state, self.num_envs, self.S
+        ends = st.buf_complete_s
         after = torch.where(advance, t - self.dt, math.inf).view(B, 1, 1)  # a world that does not advance: none due
-        due = gt(bc, after).mul_(le(bc, t.view(B, 1, 1))).mul_(as_float(st.buf_delivered)).view(B * S, R)  # 0/1
-        pk = due.sum(-1).nonzero().squeeze(-1)  # [P] packets b * S + s with a due reception, ascending
-        p_slot = pk % S
-        p_b = pk // S
-        p_kind = self.slot_kind.index_select(0, p_slot)
-        p_snd = st.buf_sender.view(B * S).index_select(0, pk)
-        p_stamp = st.buf_send_s.view(B * S).index_select(0, pk)
-        p_bc = p_b * C + self.slot_cluster.index_select(0, p_slot)  # [P] (world, cluster) in [B * C]
-        due_agents = due[:, :N]
+        due = gt(ends, after).mul_(le(ends, t.view(B, 1, 1))).mul_(as_float(st.buf_delivered)).view(B * S, self.R)
+        packet = due.sum(-1).nonzero().squeeze(-1)  # [P] packets b * S + s with a due reception, ascending
+        slot, world = packet % S, packet // S
+        return _DuePackets(
+            due=due,
+            packet=packet,
+            slot=slot,
+            world=world,
+            kind=self.slot_kind.index_select(0, slot),
+            sender=st.buf_sender.view(B * S).index_select(0, packet),
+            sent_at=st.buf_send_s.view(B * S).index_select(0, packet),
+            cluster_row=world * self.n_clusters + self.slot_cluster.index_select(0, slot),
+            n_agents=self.n_agents,
+        )
 
-        def receptions(sel: torch.Tensor, mask: torch.Tensor | None = None):
-            """The due receptions among the AUVs (times `mask` [len(sel), N]) of the packets `sel`
-            (indices into pk), in (world, slot, receiver) order: packet (index into pk, into sel), receiver."""
-            rows = due_agents.index_select(0, pk.index_select(0, sel))
-            j, r = (rows if mask is None else rows.mul_(mask)).nonzero(as_tuple=True)
-            return sel.index_select(0, j), j, r
-
-        is_req, is_rep = p_kind == LOC_REQUEST, p_kind == LOC_REPLY
-        # Loc_Request: its cluster's members take their Local_task and learn who the head is.
-        q = is_req.nonzero().squeeze(-1)
-        j1, _, r1 = receptions(q, take(self._cluster_member, take(self.slot_cluster, take(p_slot, q))))
-        row = take(st.buf_task.view(B * C * self.P, TASK_WIDTH), take(p_bc, j1) * self.P + take(self.member_index, r1))
-        b1 = take(p_b, j1)
-        k1 = b1 * N + r1  # distinct: an AUV hears one Loc_Request slot of its cluster
-        stamp1 = take(p_stamp, j1)
-        st.task_target.view(B * N).scatter_(0, k1, row[:, _T_TARGET].long())
-        st.task_slot.view(B * N).scatter_(0, k1, row[:, _T_SLOT].long())
-        st.task_group.view(B * N).scatter_(0, k1, row[:, _T_GROUP].long())
-        st.task_phase.view(B * N).scatter_(0, k1, row[:, _T_PHASE])
-        est = row[:, _T_EST].clone()
-        est[:, 7] = est[:, 7] + (take(t, b1) - stamp1)  # the estimate aged on its way
-        st.task_est.view(B * N, 8).index_copy_(0, k1, est)
-        s1 = take(p_snd, j1)
-        st.known_head.view(B * N).scatter_(0, k1, s1)
-        from_head = s1 == take(st.head.view(B * C), take(p_bc, j1))
+    def _take_local_tasks(self, due: _DuePackets, t: torch.Tensor) -> None:
+        """Loc_Request: its cluster's members take their Local_task and learn who the head is."""
+        st, B, N, C = self.state, self.num_envs, self.n_agents, self.n_clusters
+        requests = (due.kind == LOC_REQUEST).nonzero().squeeze(-1)
+        members_of_its_cluster = take(self._cluster_member, take(self.slot_cluster, take(due.slot, requests)))
+        pkt, _, auv = due.receptions(requests, members_of_its_cluster)
+        task = take(
+            st.buf_task.view(B * C * self.P, TASK_WIDTH),
+            take(due.cluster_row, pkt) * self.P + take(self.member_index, auv),
+        )
+        world = take(due.world, pkt)
+        row = world * N + auv  # distinct: an AUV hears one Loc_Request slot of its cluster
+        sent_at = take(due.sent_at, pkt)
+        st.task_target.view(B * N).scatter_(0, row, task[:, _T_TARGET].long())
+        st.task_slot.view(B * N).scatter_(0, row, task[:, _T_SLOT].long())
+        st.task_group.view(B * N).scatter_(0, row, task[:, _T_GROUP].long())
+        st.task_phase.view(B * N).scatter_(0, row, task[:, _T_PHASE])
+        estimate = task[:, _T_EST].clone()
+        estimate[:, 7] = estimate[:, 7] + (take(t, world) - sent_at)  # the estimate aged on its way
+        st.task_est.view(B * N, 8).index_copy_(0, row, estimate)
+        sender = take(due.sender, pkt)
+        st.known_head.view(B * N).scatter_(0, row, sender)
+        from_head = sender == take(st.head.view(B * C), take(due.cluster_row, pkt))
         heard = st.head_heard_s.view(B * N)
-        heard.scatter_(0, k1, torch.where(from_head, stamp1, take(heard, k1)))
+        heard.scatter_(0, row, torch.where(from_head, sent_at, take(heard, row)))
 
-        # Loc_Reply, and Loc_Request with the head's own AUV_state: every AUV that decoded one
-        # updates its neighbour table.
-        nb = (is_req | is_rep).nonzero().squeeze(-1)
-        _, ln, rn = receptions(nb)
-        sent = take(st.buf_reply.view(B * S, W), take(pk, nb))  # [P_nb, REPLY_WIDTH]
-        base = take(p_b * (N * N) + p_snd, nb)  # (world, receiver 0, sender) in [B * N * N]
-        kn = take(base, ln) + rn * N  # [m_nb] (world, receiver, sender)
-        k3 = kn.unsqueeze(-1).expand(-1, 3)
+    def _update_neighbour_tables(self, due: _DuePackets) -> torch.Tensor:
+        """Loc_Reply, and Loc_Request with the head's own AUV_state: every AUV that decoded one
+        updates its neighbour table. Returns the (world, receiver, sender) rows written, in [B * N * N]."""
+        st, B, N, S = self.state, self.num_envs, self.n_agents, self.S
+        with_state = ((due.kind == LOC_REQUEST) | (due.kind == LOC_REPLY)).nonzero().squeeze(-1)
+        _, local, auv = due.receptions(with_state)
+        sent = take(st.buf_reply.view(B * S, REPLY_WIDTH), take(due.packet, with_state))  # [P_s, REPLY_WIDTH]
+        receiver_0 = take(due.world * (N * N) + due.sender, with_state)  # (world, receiver 0, sender)
+        pair = take(receiver_0, local) + auv * N  # [m] (world, receiver, sender)
+        pair3 = pair.unsqueeze(-1).expand(-1, 3)
         # scatter_ writes each column in index order (the last write of a repeated row wins)
-        st.nb_pos.view(B * N * N, 3).scatter_(0, k3, take(sent[:, _R_POS].contiguous(), ln))
-        st.nb_vel.view(B * N * N, 3).scatter_(0, k3, take(sent[:, _R_VEL].contiguous(), ln))
-        st.nb_stamp_s.view(B * N * N).scatter_(0, kn, take(take(p_stamp, nb), ln))
-        st.nb_known.view(B * N * N).index_fill_(0, kn, True)
-        # Loc_Reply: the sender's detection, fused where it is of the receiver's target, and kept
-        # as the receiver's latest fix of that target. Content and weights once per packet.
-        rep = is_rep.nonzero().squeeze(-1)
-        content = take(st.buf_reply.view(B * S, W), take(pk, rep))  # [P_rep, REPLY_WIDTH]
-        det = content[:, _R_VALID] > 0.5
+        st.nb_pos.view(B * N * N, 3).scatter_(0, pair3, take(sent[:, _R_POS].contiguous(), local))
+        st.nb_vel.view(B * N * N, 3).scatter_(0, pair3, take(sent[:, _R_VEL].contiguous(), local))
+        st.nb_stamp_s.view(B * N * N).scatter_(0, pair, take(take(due.sent_at, with_state), local))
+        st.nb_known.view(B * N * N).index_fill_(0, pair, True)
+        return pair
+
+    def _fuse_detections(self, due: _DuePackets) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """Loc_Reply: the sender's detection, fused where it is of the receiver's target, and kept
+        as the receiver's latest fix of that target. Content and weights once per packet."""
+        st, B, N, M, S, dev = self.state, self.num_envs, self.n_agents, self.n_targets, self.S, self.device
+        replies = (due.kind == LOC_REPLY).nonzero().squeeze(-1)
+        content = take(st.buf_reply.view(B * S, REPLY_WIDTH), take(due.packet, replies))  # [P_r, REPLY_WIDTH]
+        detected = content[:, _R_VALID] > 0.5
         target = content[:, _R_TARGET].long()
-        info_k = content[:, _R_INFO].unflatten(-1, (3, 3))
-        z = content[:, _R_Z]
-        vec_k = (info_k @ z.unsqueeze(-1)).squeeze(-1)
-        w = det.float() * torch.diagonal(info_k, dim1=-2, dim2=-1).sum(-1) / 3.0
-        wz = w.unsqueeze(-1) * z
-        stamp_det = torch.where(det, take(p_stamp, rep), -math.inf)
+        information = content[:, _R_INFO].unflatten(-1, (3, 3))
+        position = content[:, _R_Z]
+        information_vector = (information @ position.unsqueeze(-1)).squeeze(-1)
+        weight = detected.float() * torch.diagonal(information, dim1=-2, dim2=-1).sum(-1) / 3.0
+        weighted_position = weight.unsqueeze(-1) * position
+        stamp = torch.where(detected, take(due.sent_at, replies), -math.inf)
         # Without a detection, a packet adds 0 * (finite value) everywhere, unless a value is not
         # finite (then so is their sum; a sum that overflows only keeps a few more).
-        odd = ~torch.isfinite(content[:, _R_INFO].sum(-1) + vec_k.sum(-1) + w + wz.sum(-1))  # [P_rep]
-        sel = (det | odd).nonzero().squeeze(-1)
-        g2, l2, r2 = receptions(take(rep, sel))
-        j2 = take(sel, l2)  # row in content
-        k2 = take(p_b, g2) * N + r2
-        det2, target2 = take(det, j2), take(target, j2)
+        odd = ~torch.isfinite(
+            content[:, _R_INFO].sum(-1) + information_vector.sum(-1) + weight + weighted_position.sum(-1)
+        )  # [P_r]
+        kept = (detected | odd).nonzero().squeeze(-1)
+        _, local, auv = due.receptions(take(replies, kept))
+        reply = take(kept, local)  # row in content
+        row = take(due.world, take(replies, reply)) * N + auv
+        detected_r, target_r = take(detected, reply), take(target, reply)
         # Information-form fusion of independent measurements (Bar-Shalom et al. 2001, ch. 7).
-        use = det2 & (target2 == take(st.task_target.view(B * N), k2))
-        f = (use | take(odd, j2)).nonzero().squeeze(-1)
-        kf, jf, use_f = take(k2, f), take(j2, f), take(use, f).float()
+        of_own_target = detected_r & (target_r == take(st.task_target.view(B * N), row))
+        summed = (of_own_target | take(odd, reply)).nonzero().squeeze(-1)
+        row_s, reply_s, use = take(row, summed), take(reply, summed), take(of_own_target, summed).float()
         info = torch.zeros(B * N, 3, 3, device=dev)
-        info.index_put_((kf,), take(info_k, jf) * use_f[:, None, None], accumulate=True)
-        vec = torch.zeros(B * N, 3, device=dev).index_put_((kf,), take(vec_k, jf) * use_f[:, None], accumulate=True)
-        valid = torch.zeros(B * N, dtype=torch.bool, device=dev)
-        valid.index_fill_(0, take(kf, use_f.nonzero().squeeze(-1)), True)  # = count of detections used > 0
+        info.index_put_((row_s,), take(information, reply_s) * use[:, None, None], accumulate=True)
+        vec = torch.zeros(B * N, 3, device=dev)
+        vec.index_put_((row_s,), take(information_vector, reply_s) * use[:, None], accumulate=True)
+        used = torch.zeros(B * N, dtype=torch.bool, device=dev)
+        used.index_fill_(0, take(row_s, use.nonzero().squeeze(-1)), True)  # = count of detections used > 0
         # Latest fix of each target: inverse-variance mean of the detections decoded in this step.
-        key = k2 * M + target2
-        w_sum = torch.zeros(B * N * M, device=dev).index_add_(0, key, take(w, j2))
-        wz_sum = torch.zeros(B * N * M, 3, device=dev)
-        wz2 = take(wz, j2)
+        key = row * M + target_r
+        weight_sum = torch.zeros(B * N * M, device=dev).index_add_(0, key, take(weight, reply))
+        position_sum = torch.zeros(B * N * M, 3, device=dev)
+        weighted = take(weighted_position, reply)
         for c in range(3):  # a column's sum is that of the [.., 3] index_add_: in index order
-            wz_sum[:, c].index_add_(0, key, wz2[:, c])
-        newest = torch.full((B * N * M,), -math.inf, device=dev).scatter_reduce(0, key, take(stamp_det, j2), "amax")
-        got = (w_sum > 0).nonzero().squeeze(-1)  # the (world, AUV, target) with a new fix
-        ws = take(w_sum, got).clamp(min=1e-12)
-        st.fix_pos.view(B * N * M, 3).index_copy_(0, got, take(wz_sum, got) / ws.unsqueeze(-1))
-        st.fix_var.view(B * N * M).scatter_(0, got, 1.0 / ws)
-        st.fix_stamp_s.view(B * N * M).scatter_(0, got, take(newest, got))
+            position_sum[:, c].index_add_(0, key, weighted[:, c])
+        newest = torch.full((B * N * M,), -math.inf, device=dev).scatter_reduce(0, key, take(stamp, reply), "amax")
+        fixed = (weight_sum > 0).nonzero().squeeze(-1)  # the (world, AUV, target) with a new fix
+        total = take(weight_sum, fixed).clamp(min=1e-12)
+        st.fix_pos.view(B * N * M, 3).index_copy_(0, fixed, take(position_sum, fixed) / total.unsqueeze(-1))
+        st.fix_var.view(B * N * M).scatter_(0, fixed, 1.0 / total)
+        st.fix_stamp_s.view(B * N * M).scatter_(0, fixed, take(newest, fixed))
+        return info.view(B, N, 3, 3), vec.view(B, N, 3), used.view(B, N)
 
-        # The head heard a Loc_Reply: its sender's reception.
-        h = take(st.head.view(B * C), take(p_bc, rep))  # [P_rep] head of the packet's cluster (-1: none)
-        heard_by_head = take(due.view(-1), take(pk, rep) * R + h.clamp(min=0)) * as_float(h >= 0)
-        at_head = take(rep, heard_by_head.nonzero().squeeze(-1))
-        reception = torch.zeros(B * N, dtype=torch.bool, device=dev)
-        reception.index_fill_(0, take(p_b, at_head) * N + take(p_snd, at_head), True)
-        # Topology: who decoded a packet of which AUV in this step (and every AUV itself).
-        ja, _, ra = receptions(((p_snd < N) & ~(is_req | is_rep)).nonzero().squeeze(-1))  # the AUVs' other packets
-        topology = self._eye_flat.repeat(B).index_fill_(0, kn, True)
-        topology.index_fill_(0, (take(p_b, ja) * N + ra) * N + take(p_snd, ja), True)
-        return topology.view(B, N, N), reception.view(B, N), info.view(B, N, 3, 3), vec.view(B, N, 3), valid.view(B, N)
+    def _head_receptions(self, due: _DuePackets) -> torch.Tensor:
+        """[B, N] bool: the head of AUV i's cluster decoded its Loc_Reply in this step."""
+        st, B, N, C = self.state, self.num_envs, self.n_agents, self.n_clusters
+        replies = (due.kind == LOC_REPLY).nonzero().squeeze(-1)
+        head = take(
+            st.head.view(B * C), take(due.cluster_row, replies)
+        )  # [P_r] head of the packet's cluster (-1: none)
+        heard_by_head = take(due.due.view(-1), take(due.packet, replies) * self.R + head.clamp(min=0)) * as_float(
+            head >= 0
+        )
+        at_head = take(replies, heard_by_head.nonzero().squeeze(-1))
+        reception = torch.zeros(B * N, dtype=torch.bool, device=self.device)
+        reception.index_fill_(0, take(due.world, at_head) * N + take(due.sender, at_head), True)
+        return reception.view(B, N)
+
+    def _decoded_links(self, due: _DuePackets, heard_pairs: torch.Tensor) -> torch.Tensor:
+        """[B, N, N] bool: AUV i decoded a packet of AUV j in this step (and every AUV itself);
+        `heard_pairs` are the Loc_Request / Loc_Reply links, already found by the neighbour tables."""
+        B, N = self.num_envs, self.n_agents
+        others = ((due.sender < N) & ~((due.kind == LOC_REQUEST) | (due.kind == LOC_REPLY))).nonzero().squeeze(-1)
+        pkt, _, auv = due.receptions(others)  # the AUVs' other packets
+        topology = self._eye_flat.repeat(B).index_fill_(0, heard_pairs, True)
+        topology.index_fill_(0, (take(due.world, pkt) * N + auv) * N + take(due.sender, pkt), True)
+        return topology.view(B, N, N)
 
     # ------------------------------------------------------------------ accounting
     def traffic(self, env_ids: torch.Tensor | None = None) -> dict[str, dict[str, float]]:
