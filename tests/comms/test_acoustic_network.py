@@ -12,7 +12,9 @@ import pytest
 import torch
 
 from samarl.comms import beacons as bc
-from samarl.comms.acoustic import LINK_CLASSES, AcousticNetwork, band_channel, traffic_budget
+from samarl.comms.acoustic import AcousticNetwork, traffic_budget
+from samarl.comms.bands import band_channel
+from samarl.comms.packets import LINK_CLASSES
 from samarl.comms.beacons import BeaconType, bit_length
 from samarl.comms.channel import sound_speed_m_s
 from samarl.comms.quantize import quantize_ring_phase

@@ -10,7 +10,8 @@ import torch
 
 import samarl
 from samarl.comms import channel as ch
-from samarl.comms.acoustic import _R_INFO, _R_VALID, _R_Z, AcousticNetwork
+from samarl.comms.acoustic import AcousticNetwork
+from samarl.comms.packets import _R_INFO, _R_VALID, _R_Z
 from samarl.comms.reference import reference_receive
 from samarl.tensorstate import TensorState
 

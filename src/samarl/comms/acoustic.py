@@ -51,110 +51,41 @@ import torch
 from samarl.comms import quantize as qz
 from samarl.comms.beacons import BeaconType, bit_length
 from samarl.comms.channel import GilbertElliottState, sample_delivery, sound_speed_m_s, step_two_state, two_state_rates
-from samarl.comms.config import ChannelConfig, NetworkConfig
+from samarl.comms.config import NetworkConfig
 from samarl.comms.network import (
     HeadView,
     Network,
     NetworkInput,
     NetworkOutput,
-    cluster_of_agents,
-    cluster_of_targets,
     naive_broadcast_bits,
 )
 from samarl.comms.roles import HEAD, elect_heads, expected_delivery, follower_rank, link_quality_degree, role_of_agents
-from samarl.comms.schedule import Schedule, ScheduleError, aloha_start_times, build_schedule
+from samarl.comms.schedule import aloha_start_times
+from samarl.comms.bands import arena_reach_m, band_schedules
+from samarl.comms.packets import (
+    GLO_REPLY,
+    GLO_REQUEST,
+    LINK_CLASSES,
+    LOC_REPLY,
+    LOC_REQUEST,
+    OVERHEARD,
+    REPLY_WIDTH,
+    TALLY_COLUMNS,
+    TASK_WIDTH,
+    _CLASS_OF_TYPE,
+    _R_VALID,
+    _T_EST,
+    _T_GROUP,
+    _T_PHASE,
+    _T_SLOT,
+    _T_TARGET,
+    take,
+)
+from samarl.comms.reception import receive
 from samarl.env.seeding import independent_seeds
 from samarl.tensorstate import TensorState
 from samarl.world.tensorops import as_float, gt, le
 from samarl.world.tensorops import ge as geq
-
-GLO_REQUEST, GLO_REPLY = int(BeaconType.GLO_REQUEST), int(BeaconType.GLO_REPLY)
-LOC_REQUEST, LOC_REPLY = int(BeaconType.LOC_REQUEST), int(BeaconType.LOC_REPLY)
-
-# Link classes of the accounting: the four beacons to their addressee, and Loc_Replies overheard.
-LINK_CLASSES = ("Glo_Request", "Loc_Request", "Loc_Reply", "Loc_Reply overheard", "Glo_Reply")
-# Per class: packets sent, receptions expected (receiver alive), delivered, summed latency [s] of
-# those delivered, and of the expected ones those shadowed by an obstacle and those overlapped
-# (another packet of the band, or the receiver's own transmission, during the reception).
-TALLY_COLUMNS = ("packets", "expected", "delivered", "latency_sum_s", "shadowed", "overlapped")
-_CLASS_OF_TYPE = {GLO_REQUEST: 0, LOC_REQUEST: 1, LOC_REPLY: 2, GLO_REPLY: 4}
-OVERHEARD = 3
-
-# Loc_Reply content, one row per packet: AUV_state, Instant_reward, Error_flag, detection.
-_R_POS, _R_VEL, _R_REWARD, _R_FLAGS, _R_VALID, _R_TARGET, _R_INFO, _R_Z = (
-    slice(0, 3),
-    slice(3, 6),
-    6,
-    7,
-    8,
-    9,
-    slice(10, 19),
-    slice(19, 22),
-)
-REPLY_WIDTH = 22
-# Loc_Request content per member: Local_task (target, ring slot, group), the target's estimate
-# and its ring phase. The head's own AUV_state rides in the packet's Loc_Reply-shaped row.
-_T_TARGET, _T_SLOT, _T_GROUP, _T_EST, _T_PHASE = 0, 1, 2, slice(3, 11), 11
-TASK_WIDTH = 12
-
-
-def band_channel(cfg: NetworkConfig, n_clusters: int) -> ChannelConfig:
-    """One cluster's sub-band: 1/C of the modem's band and of its bit rate, at the modem's carrier.
-
-    Transmit power stays that of the modem, so Eb/N0 = SNR * B / R keeps the ratio B / R while the
-    band noise falls with the band: narrower bands lose fewer packets to noise, and pay in airtime.
-    """
-    ch = cfg.channel
-    return ch.model_copy(
-        update={"bandwidth_khz": ch.bandwidth_khz / n_clusters, "bit_rate_bps": ch.bit_rate_bps / n_clusters}
-    )
-
-
-def arena_reach_m(arena_size_m: float, depth_m: float) -> float:
-    """Longest path between two nodes in the arena box: its 3-D diagonal sqrt(2 L^2 + H^2)."""
-    return math.sqrt(2.0 * arena_size_m**2 + depth_m**2)
-
-
-def band_schedules(
-    cfg: NetworkConfig, n_agents: int, n_targets: int, arena_size_m: float, depth_m: float, dt_s: float
-) -> tuple[NetworkConfig, list[Schedule]]:
-    """The per-cluster band configuration and the TDMA slot table of every cluster's band.
-
-    Raises ScheduleError with the numbers when a band's cycle does not fit `schedule.cycle_s`, or
-    when a packet could still be on its way when its slot comes round again (the longest airtime
-    plus the arena's longest delay plus one policy step must fit in a cycle).
-    """
-    cluster = cluster_of_agents(n_agents, cfg)
-    n_clusters = int(cluster.max()) + 1
-    sizes = torch.bincount(cluster, minlength=n_clusters).tolist()
-    targets = torch.bincount(cluster_of_targets(n_targets, n_clusters), minlength=n_clusters).tolist()
-    channel = band_channel(cfg, n_clusters)
-    band = cfg.model_copy(update={"channel": channel})
-    where = (
-        f"{n_clusters} cluster bands of {channel.bandwidth_khz:g} kHz at {channel.bit_rate_bps:g} bit/s each"
-        if n_clusters > 1
-        else "one cluster on the whole band"
-    )
-    schedules = []
-    for c in range(n_clusters):
-        try:
-            schedules.append(build_schedule(1, [sizes[c]], [targets[c]], arena_size_m, depth_m, band))
-        except ScheduleError as exc:
-            raise ScheduleError(f"cluster {c} ({sizes[c]} AUVs, {targets[c]} targets; {where}): {exc}") from None
-    reach_s = arena_reach_m(arena_size_m, depth_m) / sound_speed_m_s(channel)
-    longest = max(s.airtime_s for sched in schedules for s in sched.slots)
-    if longest + reach_s + dt_s > cfg.schedule.cycle_s + 1e-9:
-        raise ScheduleError(
-            f"schedule.cycle_s={cfg.schedule.cycle_s:g} s is too short for the packets to arrive before their slot "
-            f"comes round again: longest airtime {longest:.3f} s + longest delay {reach_s:.3f} s + policy step "
-            f"{dt_s:g} s = {longest + reach_s + dt_s:.3f} s ({where})"
-        )
-    return band, schedules
-
-
-def take(x: torch.Tensor, index: torch.Tensor) -> torch.Tensor:
-    """x[index] along dim 0 by `index_select`, about 4x faster than advanced indexing on the CPU."""
-    return x.index_select(0, index)
 
 
 @dataclasses.dataclass
@@ -193,31 +124,6 @@ class AcousticState(TensorState):
     link_delivered: torch.Tensor  # [B, R, R] of those, delivered
     bits_total: torch.Tensor  # [B, R] bits sent by each node since the reset
     deaf: torch.Tensor | None = None  # [B, R] bool, the receiver is in a deaf spell (network.loss.burst; else None)
-
-
-@dataclasses.dataclass
-class _DuePackets:
-    """The packets (world, slot) of this step with a due reception, in ascending b * S + s order."""
-
-    due: torch.Tensor  # [B * S, R] 0/1: reception of packet (b, s) at receiver r ends in this step
-    packet: torch.Tensor  # [P] long: b * S + s
-    slot: torch.Tensor  # [P] long
-    world: torch.Tensor  # [P] long
-    kind: torch.Tensor  # [P] BeaconType code
-    sender: torch.Tensor  # [P] long
-    sent_at: torch.Tensor  # [P] time stamp
-    cluster_row: torch.Tensor  # [P] long: (world, cluster of the slot) in [B * C]
-    n_agents: int
-
-    def receptions(
-        self, chosen: torch.Tensor, mask: torch.Tensor | None = None
-    ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
-        """The due receptions among the AUVs (times `mask` [len(chosen), N]) of the packets `chosen`
-        (indices into `packet`), in (world, slot, receiver) order: (index into `packet`, index into
-        `chosen`, receiving AUV) for each."""
-        rows = self.due[:, : self.n_agents].index_select(0, self.packet.index_select(0, chosen))
-        local, auv = (rows if mask is None else rows.mul_(mask)).nonzero(as_tuple=True)
-        return chosen.index_select(0, local), local, auv
 
 
 class AcousticNetwork(Network):
@@ -917,161 +823,10 @@ class AcousticNetwork(Network):
         return torch.cat([blocked.flatten(), fresh])[table[key]]
 
     def _receive(self, t: torch.Tensor, advance: torch.Tensor):
-        """Apply the packets whose reception ends in this step. Returns topology [B, N, N],
-        reception [B, N] and the received information on every AUV's target ([B, N, 3, 3], [B, N, 3], [B, N]).
-
-        The protocol's steps are those of the readable reference, `samarl.comms.reference`
-        (Local_task, neighbour tables, detections, what the step heard); this is its fast form.
-        It works on the packets (world, slot) with a due reception: each group of receptions
-        (Loc_Request to its cluster, Loc_Reply / Loc_Request to the AUVs, ...) is a `nonzero` of its
-        packets' due rows, the same receptions in the same (world, slot, receiver) order as the
-        whole [B, S, R] table's, and a packet's content and weights are computed once, with the same
-        float operations. So every write (last one wins) and every sum (in index order, from 0) is
-        that of a pass over all receptions; receptions left out of a sum add exact zeros (0 * a
-        finite value; a packet with a non-finite one keeps them all). tests/comms/test_acoustic_receive.py
-        checks the two against each other bit for bit.
-        """
-        due = self._due_packets(t, advance)
-        self._take_local_tasks(due, t)
-        heard_pairs = self._update_neighbour_tables(due)
-        info, vec, used = self._fuse_detections(due)
-        return self._decoded_links(due, heard_pairs), self._head_receptions(due), info, vec, used
-
-    def _due_packets(self, t: torch.Tensor, advance: torch.Tensor) -> _DuePackets:
-        st, B, S = self.state, self.num_envs, self.S
-        ends = st.buf_complete_s
-        after = torch.where(advance, t - self.dt, math.inf).view(B, 1, 1)  # a world that does not advance: none due
-        due = gt(ends, after).mul_(le(ends, t.view(B, 1, 1))).mul_(as_float(st.buf_delivered)).view(B * S, self.R)
-        packet = due.sum(-1).nonzero().squeeze(-1)  # [P] packets b * S + s with a due reception, ascending
-        slot, world = packet % S, packet // S
-        return _DuePackets(
-            due=due,
-            packet=packet,
-            slot=slot,
-            world=world,
-            kind=self.slot_kind.index_select(0, slot),
-            sender=st.buf_sender.view(B * S).index_select(0, packet),
-            sent_at=st.buf_send_s.view(B * S).index_select(0, packet),
-            cluster_row=world * self.n_clusters + self.slot_cluster.index_select(0, slot),
-            n_agents=self.n_agents,
-        )
-
-    def _take_local_tasks(self, due: _DuePackets, t: torch.Tensor) -> None:
-        """Loc_Request: its cluster's members take their Local_task and learn who the head is."""
-        st, B, N, C = self.state, self.num_envs, self.n_agents, self.n_clusters
-        requests = (due.kind == LOC_REQUEST).nonzero().squeeze(-1)
-        members_of_its_cluster = take(self._cluster_member, take(self.slot_cluster, take(due.slot, requests)))
-        pkt, _, auv = due.receptions(requests, members_of_its_cluster)
-        task = take(
-            st.buf_task.view(B * C * self.P, TASK_WIDTH),
-            take(due.cluster_row, pkt) * self.P + take(self.member_index, auv),
-        )
-        world = take(due.world, pkt)
-        row = world * N + auv  # distinct: an AUV hears one Loc_Request slot of its cluster
-        sent_at = take(due.sent_at, pkt)
-        st.task_target.view(B * N).scatter_(0, row, task[:, _T_TARGET].long())
-        st.task_slot.view(B * N).scatter_(0, row, task[:, _T_SLOT].long())
-        st.task_group.view(B * N).scatter_(0, row, task[:, _T_GROUP].long())
-        st.task_phase.view(B * N).scatter_(0, row, task[:, _T_PHASE])
-        estimate = task[:, _T_EST].clone()
-        estimate[:, 7] = estimate[:, 7] + (take(t, world) - sent_at)  # the estimate aged on its way
-        st.task_est.view(B * N, 8).index_copy_(0, row, estimate)
-        sender = take(due.sender, pkt)
-        st.known_head.view(B * N).scatter_(0, row, sender)
-        from_head = sender == take(st.head.view(B * C), take(due.cluster_row, pkt))
-        heard = st.head_heard_s.view(B * N)
-        heard.scatter_(0, row, torch.where(from_head, sent_at, take(heard, row)))
-
-    def _update_neighbour_tables(self, due: _DuePackets) -> torch.Tensor:
-        """Loc_Reply, and Loc_Request with the head's own AUV_state: every AUV that decoded one
-        updates its neighbour table. Returns the (world, receiver, sender) rows written, in [B * N * N]."""
-        st, B, N, S = self.state, self.num_envs, self.n_agents, self.S
-        with_state = ((due.kind == LOC_REQUEST) | (due.kind == LOC_REPLY)).nonzero().squeeze(-1)
-        _, local, auv = due.receptions(with_state)
-        sent = take(st.buf_reply.view(B * S, REPLY_WIDTH), take(due.packet, with_state))  # [P_s, REPLY_WIDTH]
-        receiver_0 = take(due.world * (N * N) + due.sender, with_state)  # (world, receiver 0, sender)
-        pair = take(receiver_0, local) + auv * N  # [m] (world, receiver, sender)
-        pair3 = pair.unsqueeze(-1).expand(-1, 3)
-        # scatter_ writes each column in index order (the last write of a repeated row wins)
-        st.nb_pos.view(B * N * N, 3).scatter_(0, pair3, take(sent[:, _R_POS].contiguous(), local))
-        st.nb_vel.view(B * N * N, 3).scatter_(0, pair3, take(sent[:, _R_VEL].contiguous(), local))
-        st.nb_stamp_s.view(B * N * N).scatter_(0, pair, take(take(due.sent_at, with_state), local))
-        st.nb_known.view(B * N * N).index_fill_(0, pair, True)
-        return pair
-
-    def _fuse_detections(self, due: _DuePackets) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
-        """Loc_Reply: the sender's detection, fused where it is of the receiver's target, and kept
-        as the receiver's latest fix of that target. Content and weights once per packet."""
-        st, B, N, M, S, dev = self.state, self.num_envs, self.n_agents, self.n_targets, self.S, self.device
-        replies = (due.kind == LOC_REPLY).nonzero().squeeze(-1)
-        content = take(st.buf_reply.view(B * S, REPLY_WIDTH), take(due.packet, replies))  # [P_r, REPLY_WIDTH]
-        detected = content[:, _R_VALID] > 0.5
-        target = content[:, _R_TARGET].long()
-        information = content[:, _R_INFO].unflatten(-1, (3, 3))
-        position = content[:, _R_Z]
-        information_vector = (information @ position.unsqueeze(-1)).squeeze(-1)
-        weight = detected.float() * torch.diagonal(information, dim1=-2, dim2=-1).sum(-1) / 3.0
-        weighted_position = weight.unsqueeze(-1) * position
-        stamp = torch.where(detected, take(due.sent_at, replies), -math.inf)
-        # Without a detection, a packet adds 0 * (finite value) everywhere, unless a value is not
-        # finite (then so is their sum; a sum that overflows only keeps a few more).
-        odd = ~torch.isfinite(
-            content[:, _R_INFO].sum(-1) + information_vector.sum(-1) + weight + weighted_position.sum(-1)
-        )  # [P_r]
-        kept = (detected | odd).nonzero().squeeze(-1)
-        _, local, auv = due.receptions(take(replies, kept))
-        reply = take(kept, local)  # row in content
-        row = take(due.world, take(replies, reply)) * N + auv
-        detected_r, target_r = take(detected, reply), take(target, reply)
-        # Information-form fusion of independent measurements (Bar-Shalom et al. 2001, ch. 7).
-        of_own_target = detected_r & (target_r == take(st.task_target.view(B * N), row))
-        summed = (of_own_target | take(odd, reply)).nonzero().squeeze(-1)
-        row_s, reply_s, use = take(row, summed), take(reply, summed), take(of_own_target, summed).float()
-        info = torch.zeros(B * N, 3, 3, device=dev)
-        info.index_put_((row_s,), take(information, reply_s) * use[:, None, None], accumulate=True)
-        vec = torch.zeros(B * N, 3, device=dev)
-        vec.index_put_((row_s,), take(information_vector, reply_s) * use[:, None], accumulate=True)
-        used = torch.zeros(B * N, dtype=torch.bool, device=dev)
-        used.index_fill_(0, take(row_s, use.nonzero().squeeze(-1)), True)  # = count of detections used > 0
-        # Latest fix of each target: inverse-variance mean of the detections decoded in this step.
-        key = row * M + target_r
-        weight_sum = torch.zeros(B * N * M, device=dev).index_add_(0, key, take(weight, reply))
-        position_sum = torch.zeros(B * N * M, 3, device=dev)
-        weighted = take(weighted_position, reply)
-        for c in range(3):  # a column's sum is that of the [.., 3] index_add_: in index order
-            position_sum[:, c].index_add_(0, key, weighted[:, c])
-        newest = torch.full((B * N * M,), -math.inf, device=dev).scatter_reduce(0, key, take(stamp, reply), "amax")
-        fixed = (weight_sum > 0).nonzero().squeeze(-1)  # the (world, AUV, target) with a new fix
-        total = take(weight_sum, fixed).clamp(min=1e-12)
-        st.fix_pos.view(B * N * M, 3).index_copy_(0, fixed, take(position_sum, fixed) / total.unsqueeze(-1))
-        st.fix_var.view(B * N * M).scatter_(0, fixed, 1.0 / total)
-        st.fix_stamp_s.view(B * N * M).scatter_(0, fixed, take(newest, fixed))
-        return info.view(B, N, 3, 3), vec.view(B, N, 3), used.view(B, N)
-
-    def _head_receptions(self, due: _DuePackets) -> torch.Tensor:
-        """[B, N] bool: the head of AUV i's cluster decoded its Loc_Reply in this step."""
-        st, B, N, C = self.state, self.num_envs, self.n_agents, self.n_clusters
-        replies = (due.kind == LOC_REPLY).nonzero().squeeze(-1)
-        head = take(
-            st.head.view(B * C), take(due.cluster_row, replies)
-        )  # [P_r] head of the packet's cluster (-1: none)
-        heard_by_head = take(due.due.view(-1), take(due.packet, replies) * self.R + head.clamp(min=0)) * as_float(
-            head >= 0
-        )
-        at_head = take(replies, heard_by_head.nonzero().squeeze(-1))
-        reception = torch.zeros(B * N, dtype=torch.bool, device=self.device)
-        reception.index_fill_(0, take(due.world, at_head) * N + take(due.sender, at_head), True)
-        return reception.view(B, N)
-
-    def _decoded_links(self, due: _DuePackets, heard_pairs: torch.Tensor) -> torch.Tensor:
-        """[B, N, N] bool: AUV i decoded a packet of AUV j in this step (and every AUV itself);
-        `heard_pairs` are the Loc_Request / Loc_Reply links, already found by the neighbour tables."""
-        B, N = self.num_envs, self.n_agents
-        others = ((due.sender < N) & ~((due.kind == LOC_REQUEST) | (due.kind == LOC_REPLY))).nonzero().squeeze(-1)
-        pkt, _, auv = due.receptions(others)  # the AUVs' other packets
-        topology = self._eye_flat.repeat(B).index_fill_(0, heard_pairs, True)
-        topology.index_fill_(0, (take(due.world, pkt) * N + auv) * N + take(due.sender, pkt), True)
-        return topology.view(B, N, N)
+        """Apply the packets whose reception ends in this step (`samarl.comms.reception.receive`).
+        Returns topology [B, N, N], reception [B, N] and the received information on every AUV's
+        target ([B, N, 3, 3], [B, N, 3], [B, N])."""
+        return receive(self, t, advance)
 
     # ------------------------------------------------------------------ accounting
     def traffic(self, env_ids: torch.Tensor | None = None) -> dict[str, dict[str, float]]:

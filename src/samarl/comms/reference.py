@@ -27,10 +27,11 @@ from __future__ import annotations
 
 import dataclasses
 import math
+from typing import TYPE_CHECKING
 
 import torch
 
-from samarl.comms.acoustic import (
+from samarl.comms.packets import (
     _R_INFO,
     _R_POS,
     _R_TARGET,
@@ -44,8 +45,10 @@ from samarl.comms.acoustic import (
     _T_TARGET,
     LOC_REPLY,
     LOC_REQUEST,
-    AcousticNetwork,
 )
+
+if TYPE_CHECKING:
+    from samarl.comms.acoustic import AcousticNetwork
 
 
 @dataclasses.dataclass

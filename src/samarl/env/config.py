@@ -144,7 +144,7 @@ class ScenarioConfig(StrictModel):
                 f"(world.arena.depth_min_m={self.world.arena.depth_min_m})"
             )
         if self.network.kind == "acoustic":
-            from samarl.comms.acoustic import band_schedules
+            from samarl.comms.bands import band_schedules
 
             # A beacon cycle that does not fit is a configuration error (ScheduleError: the numbers).
             band_schedules(
