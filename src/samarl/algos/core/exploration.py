@@ -17,7 +17,7 @@ flattened to it), scaled to unit variance, and plays it one step at a time; a wo
 ends (or that has played its whole sequence) draws a new one. With beta = 0 `sample` draws
 `torch.randn` from the generator at every step, exactly what the actors did before this module.
 
-Written here (about forty lines) rather than taken from the `colorednoise` package: the draws
+Written here (one function and a small class) rather than taken from the `colorednoise` package: the draws
 must come from the algorithm's torch generator (seeded, checkpointed) and restart per world.
 """
 
