@@ -66,9 +66,15 @@ def test_a_world_whose_episode_ends_starts_a_new_sequence_the_others_go_on():
     torch.testing.assert_close(nxt[[0, 2]], sequences[4, [0, 2]])
     torch.testing.assert_close(nxt[1], noise.sequences[0, 1])
     assert not torch.equal(noise.sequences[:, 1], sequences[:, 1])
-    for _ in range(5):  # world 0 reaches the end of its horizon and draws afresh
+    for _ in range(5):  # worlds 0 and 2 play their sequences to the end of the horizon
         noise.sample((3, 2, 1))
-    assert noise.position.tolist() == [0, 6, 0]
+    assert noise.position.tolist() == [10, 6, 10]
+    played = noise.sequences.clone()
+    after = noise.sample((3, 2, 1))  # and draw afresh at their next step; world 1 goes on
+    assert noise.position.tolist() == [1, 7, 1]
+    torch.testing.assert_close(after[[0, 2]], noise.sequences[0, [0, 2]])
+    assert not torch.equal(noise.sequences[:, [0, 2]], played[:, [0, 2]])
+    torch.testing.assert_close(after[1], played[6, 1])
 
 
 def test_a_batch_of_another_size_starts_every_world_afresh():

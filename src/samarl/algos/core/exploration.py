@@ -76,10 +76,12 @@ class ActionNoise:
             self.sequences = powerlaw_noise(self.beta, self.horizon, shape, self.generator, self.device)
             self.position = torch.zeros(shape[0], dtype=torch.long, device=self.device)
         assert self.position is not None
+        # A world that has played its whole sequence draws a new one now, not when it ends: an
+        # episode of exactly `horizon` steps then redraws once, at its end (`episodes_ended`).
+        self.redraw(self.position >= self.horizon)
         worlds = torch.arange(shape[0], device=self.device)
         eps = self.sequences[self.position, worlds]
         self.position += 1
-        self.redraw(self.position >= self.horizon)
         return eps
 
     def episodes_ended(self, done: torch.Tensor) -> None:
