@@ -9,7 +9,7 @@ The substep mode captures the inputs of one execution-layer substep (`autopilot_
 `auv_substep`) at 12v4-calm, B = 1024, and times that pure function eagerly and compiled
 (`dynamic=False`), alternating, and prints the ratio. The whole-step mode compiles
 `TrackingEnv.step` itself and reports the compile time and the time of a few compiled steps next
-to eager ones. The observation mode compiles `TrackingEnv._observation` whole (`fullgraph=True`:
+to eager ones. The observation mode compiles `TrackingScenario.observation` whole (`fullgraph=True`:
 it traces as one graph) on the inputs of one step and times it like the substep. The pieces mode
 compiles, inside the running step, the pieces named by `--compile` (`PIECES`, each traced as one
 graph at the step's fixed shapes; by default the two substeps, the observation, the reward and
@@ -28,6 +28,7 @@ import time
 import torch
 
 import samarl
+import samarl.env.scenario as scenario
 import samarl.env.tracking_env as tracking_env
 import samarl.execution.layer as layer
 from samarl.experiments.stats import mean_ci
@@ -39,9 +40,9 @@ from samarl.experiments.stats import mean_ci
 # `dynamic=False` every new subset size is a new graph to compile.
 PIECES = {
     "substeps": [(layer, "autopilot_substep"), (layer, "auv_substep")],
-    "observation": [(tracking_env.TrackingEnv, "_observation")],
-    "reward": [(tracking_env, "compute_reward")],
-    "global_state": [(tracking_env.TrackingEnv, "_global_state")],
+    "observation": [(scenario.TrackingScenario, "observation")],
+    "reward": [(scenario, "compute_reward")],
+    "global_state": [(scenario.TrackingScenario, "global_state")],
     "tracker": [
         (tracking_env, name)
         for name in ("information_form", "from_information_form", "kf_update_position", "kf_update_bearing")
@@ -132,32 +133,34 @@ def _alternate(eager, compiled, rounds: int, label: str, calls: int = 50) -> lis
 
 
 def observation(num_envs: int, rounds: int) -> tuple[float, list[float]]:
-    """The same for `TrackingEnv._observation` (the local observation of every AUV, built from
+    """The same for `TrackingScenario.observation` (the local observation of every AUV, built from
     the state and one step's network output), compiled whole (`fullgraph=True`), over the ideal
     network, after 100 steps."""
     env, actions = _env(num_envs, network="ideal")
     for i in range(100):
         env.step(actions[i % len(actions)])
     captured = {}
-    eager = env._observation
+    eager = env.scenario.observation
 
-    def capture(net):
+    def capture(env_, net):
         captured.setdefault("net", net)
-        return eager(net)
+        return eager(env_, net)
 
-    env._observation = capture
+    env.scenario.observation = capture
     try:
         env.step(actions[0])
     finally:
-        del env._observation  # back to the method
+        del env.scenario.observation  # back to the method
     net = captured["net"]
     started = time.perf_counter()
     compiled = torch.compile(eager, fullgraph=True, dynamic=False)
-    got = compiled(net)
+    got = compiled(env, net)
     print(f"compile: {time.perf_counter() - started:.1f} s")
-    diff = _largest_difference(got, eager(net))
+    diff = _largest_difference(got, eager(env, net))
     print(f"largest difference compiled - eager over the observation: {diff:.3g}")
-    return diff, _alternate(lambda: eager(net), lambda: compiled(net), rounds, f"observation at B = {num_envs}", 20)
+    return diff, _alternate(
+        lambda: eager(env, net), lambda: compiled(env, net), rounds, f"observation at B = {num_envs}", 20
+    )
 
 
 def whole_step(num_envs: int, steps: int) -> None:
@@ -250,7 +253,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument(
         "--observation",
         action="store_true",
-        help="compile TrackingEnv._observation whole and time it against the eager one",
+        help="compile TrackingScenario.observation whole and time it against the eager one",
     )
     p.add_argument(
         "--pieces",

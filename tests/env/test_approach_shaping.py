@@ -29,8 +29,9 @@ def test_approach_is_gamma_phi_next_minus_phi_of_the_reported_distances():
 
 def test_slot_potential_reads_the_distance_to_the_ring_slot_and_zero_weight_turns_it_off():
     env, first, second = _two_steps({"reward.approach_to": "slot"})
-    slot = env._approach_distance()
-    assert torch.all(slot >= (env._dist_to_target() - env.cfg.reward.d_target_m).abs() - 1e-4)  # a slot is on the ring
+    slot = env.scenario.approach_distance(env)
+    ring = (env.scenario.dist_to_target(env) - env.cfg.reward.d_target_m).abs()
+    assert torch.all(slot >= ring - 1e-4)  # a slot is on the ring
     _, _, off = _two_steps({"reward.w_approach": 0.0})
     _, _, on = _two_steps()
     assert torch.allclose(off.reward_scene + on.info["reward_components"]["approach"], on.reward_scene, atol=1e-5)

@@ -228,8 +228,8 @@ def test_teammate_features_read_shared_tables_as_their_materialised_copies():
     full = dataclasses.replace(
         net, neighbor_pos=net.neighbor_pos.contiguous(), neighbor_vel=net.neighbor_vel.contiguous()
     )
-    mates = env._teammates(net)
-    assert torch.equal(mates, env._teammates(full))
+    mates = env.scenario.teammates(env, net)
+    assert torch.equal(mates, env.scenario.teammates(env, full))
     # The nearest teammate of AUV 0 in world 1, by its relative position (the first 3 features).
     gaps = net.neighbor_pos[1, 0] - env.worlds.ego.pos[1, 0]
     gaps[0] = float("inf")  # not itself
