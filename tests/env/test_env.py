@@ -258,3 +258,27 @@ def test_cuda_without_a_cuda_device_names_the_device_and_the_way_out():
 def test_a_device_torch_does_not_know_is_named():
     with pytest.raises(ValueError, match=r"device='gpu' is not a torch device"):
         samarl.make_env("4v2-calm", device="gpu")
+
+
+def test_a_scenario_subclass_changes_the_task_and_not_the_engine():
+    from samarl.env.config import load_config
+    from samarl.env.scenario import TrackingScenario
+    from samarl.env.tracking_env import TrackingEnv
+
+    class Doubled(TrackingScenario):
+        def reward(self, env, geo, approach_before, collisions):
+            r = super().reward(env, geo, approach_before, collisions)
+            return dataclasses.replace(r, total=2 * r.total, scene=2 * r.scene, general=2 * r.general)
+
+        def episode_ends(self, env, collisions):
+            terminated, truncated = super().episode_ends(env, collisions)
+            return terminated | (env.worlds.step_count >= 3), truncated
+
+    cfg = load_config("4v2-calm")
+    plain, doubled = TrackingEnv(cfg, num_envs=3, seed=5), TrackingEnv(cfg, num_envs=3, seed=5, scenario=Doubled(cfg))
+    plain.reset(), doubled.reset()
+    actions = torch.rand(3, 4, 3, generator=torch.Generator().manual_seed(1)) * 2 - 1
+    for step in range(3):
+        a, b = plain.step(actions), doubled.step(actions)
+        assert torch.equal(b.reward, 2 * a.reward) and torch.equal(b.obs, a.obs)  # the engine unchanged
+        assert bool(b.terminated.all()) == (step == 2) and not bool(a.terminated.any())

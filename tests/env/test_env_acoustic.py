@@ -276,3 +276,26 @@ def test_failed_followers_are_drawn_among_the_followers_and_faults_are_bounded()
     assert len({tuple(row.tolist()) for row in died}) > 1  # drawn per world
     with pytest.raises(ConfigError, match="switch off 5 AUVs"):
         load_config("4v2-calm", {"episode.failed_heads": 2, "episode.failed_followers": 3})
+
+
+def test_a_fault_share_strikes_some_worlds_and_spares_the_others_their_plan():
+    episode = {"max_steps": 30, "failed_followers": 1, "fail_at_step": 5}
+    every = samarl.make_env("4v2-calm", num_envs=64, seed=3, episode=episode)
+    half = samarl.make_env("4v2-calm", num_envs=64, seed=3, episode={**episode, "fault_share": 0.5})
+    for env in (every, half):
+        env.reset()
+        for _ in range(6):
+            env.step(torch.zeros(64, 4, 3))
+    assert (every.worlds.alive.sum(-1) == 3).all()
+    struck = half.worlds.alive.sum(-1) == 3
+    assert ((half.worlds.alive.sum(-1) == 4) | struck).all()  # one follower or none
+    assert 10 < int(struck.sum()) < 54  # about half of 64 (binomial: outside 10..54 has odds under 1e-7)
+    # A world spared has all four AUVs on the plan of a world without faults.
+    clean = samarl.make_env("4v2-calm", num_envs=64, seed=3, episode={"max_steps": 30})
+    clean.reset()
+    for _ in range(6):
+        clean.step(torch.zeros(64, 4, 3))
+    spared = ~struck
+    assert torch.equal(half.worlds.assignment[spared], clean.worlds.assignment[spared])
+    with pytest.raises(ConfigError, match="fault_share"):
+        load_config("4v2-calm", {"episode.fault_share": 1.5})

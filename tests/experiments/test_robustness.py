@@ -94,3 +94,18 @@ def test_two_runs_of_one_seed_are_refused(sweep_copy, tmp_path):
     run = str(sweep_copy / "mappo" / "4v2-calm" / "seed0")
     with pytest.raises(ConfigError, match="both mappo seed 0"):
         rb.robustness([run, run], tmp_path / "x")
+
+
+def test_a_run_trained_under_faults_is_its_own_policy_evaluated_without_them(sweep_copy, tmp_path):
+    import shutil
+
+    plain = sweep_copy / "mappo" / "4v2-calm" / "seed0"
+    faulty = tmp_path / "faulty" / "seed0"
+    shutil.copytree(plain, faulty)
+    scenario = json.loads((faulty / "scenario.json").read_text())
+    scenario["episode"].update(failed_followers=1, fail_at_step=10, fault_share=0.5)
+    (faulty / "scenario.json").write_text(json.dumps(scenario))
+    groups = rb._policy_groups([str(plain), str(faulty)])
+    assert [g["label"] for g in groups] == ["mappo", "mappo trained under faults", "scripted"]
+    assert groups[1]["scenario"] == groups[0]["scenario"]  # the same nominal world: one scripted reference
+    assert groups[1]["scenario"].episode.failed_followers == 0 and groups[1]["scenario"].episode.fault_share == 1.0

@@ -97,6 +97,13 @@ class EpisodeConfig(StrictModel):
     fail_at_step: int = Field(
         0, ge=0, description="steps after which the failed AUVs switch off (0: before the first action)"
     )
+    fault_share: float = Field(
+        1.0,
+        ge=0.0,
+        le=1.0,
+        description="share of episodes in which the faults above happen, drawn per world at the fault step "
+        "(1: every episode; below 1, training sees teams with and without the fault)",
+    )
 
     @model_validator(mode="after")
     def _teams(self) -> "EpisodeConfig":

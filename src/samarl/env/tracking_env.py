@@ -194,7 +194,8 @@ class TrackingEnv:
     def _scheduled_faults(self, env_ids: torch.Tensor) -> torch.Tensor:
         """[k, N] bool, the AUVs of worlds `env_ids` that the episode's faults switch off now: the
         fixed `failed_auvs`, the `failed_heads` LC-AUVs of lowest index, and `failed_followers`
-        followers drawn at random (the draws only when some are asked for)."""
+        followers drawn at random (the draws only when some are asked for), in the share
+        `fault_share` of the worlds."""
         ep, k, N = self.cfg.episode, len(env_ids), self.n_agents
         alive = self.worlds.alive[env_ids]
         failing = torch.zeros(k, N, dtype=torch.bool, device=self.device)
@@ -212,6 +213,9 @@ class TrackingEnv:
                 torch.where(followers, score, torch.full_like(score, -1.0)).topk(ep.failed_followers, dim=1).indices
             )
             failing |= torch.zeros_like(failing).scatter_(1, chosen, torch.gather(followers, 1, chosen))
+        if ep.fault_share < 1.0:  # the worlds whose episode has the fault (no draw at the default 1)
+            struck = torch.rand(k, generator=self.generator, device=self.generator.device).to(self.device)
+            failing &= (struck < ep.fault_share).unsqueeze(-1)
         return failing
 
     # ------------------------------------------------------------------ step
@@ -248,7 +252,11 @@ class TrackingEnv:
         if self._faults_scheduled:
             due = torch.nonzero(self.worlds.step_count == self.cfg.episode.fail_at_step).squeeze(-1)
             if len(due):
-                self._switch_off(due, self._scheduled_faults(due))
+                failing = self._scheduled_faults(due)
+                if self.cfg.episode.fault_share < 1.0:  # the worlds spared keep their plan
+                    struck = failing.any(-1)
+                    due, failing = due[struck], failing[struck]
+                self._switch_off(due, failing)
         return actions.clamp(-1.0, 1.0) * self.worlds.alive.unsqueeze(-1)
 
     def _execute(self, actions: torch.Tensor) -> tuple[torch.Tensor, CollisionInfo]:
