@@ -1,4 +1,5 @@
-"""The broad phases of `AcousticNetwork._transmit` give exactly what the brute-force tests give."""
+"""The broad phases of the transmission step (`samarl.comms.transmission`) give exactly what the
+brute-force tests give."""
 
 from __future__ import annotations
 
@@ -6,7 +7,7 @@ import pytest
 import torch
 
 import samarl
-from samarl.comms.acoustic import AcousticNetwork
+from samarl.comms import transmission
 
 ALOHA = {"network": {"schedule": {"mac": "aloha"}}}
 CLUTTER = {"world": {"obstacles": {"count_min": 8}}}  # enough obstacles that some interferers are shadowed
@@ -51,7 +52,7 @@ def brute_force_busy(net, fb, occ, arrive, done):
 def test_collisions_and_half_duplex_match_the_brute_force(monkeypatch, overrides):
     env = samarl.make_env("12v4-calm", num_envs=16, seed=5, **overrides, **CLUTTER)
     seen = {"calls": 0, "hits": 0, "quiet": 0, "busy": 0}
-    collision_hits, receiver_busy = AcousticNetwork._collision_hits, AcousticNetwork._receiver_busy
+    collision_hits, receiver_busy = transmission.collision_hits, transmission.receiver_busy
 
     def checked_hits(self, *args):
         hits = collision_hits(self, *args)
@@ -68,8 +69,8 @@ def test_collisions_and_half_duplex_match_the_brute_force(monkeypatch, overrides
         seen["busy"] += int(busy.sum())
         return busy
 
-    monkeypatch.setattr(AcousticNetwork, "_collision_hits", checked_hits)
-    monkeypatch.setattr(AcousticNetwork, "_receiver_busy", checked_busy)
+    monkeypatch.setattr(transmission, "collision_hits", checked_hits)
+    monkeypatch.setattr(transmission, "receiver_busy", checked_busy)
     env.reset()
     gen = torch.Generator().manual_seed(0)
     for _ in range(21):  # three beacon cycles

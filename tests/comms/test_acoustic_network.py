@@ -12,7 +12,9 @@ import pytest
 import torch
 
 from samarl.comms import beacons as bc
-from samarl.comms.acoustic import AcousticNetwork, traffic_budget
+from samarl.comms import transmission
+from samarl.comms.acoustic import AcousticNetwork
+from samarl.comms.bands import traffic_budget
 from samarl.comms.bands import band_channel
 from samarl.comms.packets import LINK_CLASSES
 from samarl.comms.beacons import BeaconType, bit_length
@@ -262,7 +264,7 @@ def test_the_batched_fields_equal_the_codec_round_trip():
         head_est_age_s=est_age,
         head_ring_phase=phase,
     )
-    reply, task = net._contents(inp)
+    reply, task = transmission.packet_contents(net, inp)
     header = bc.Header(bc.auv_address(1), bc.auv_address(0), 0, 1.0)
     for b in range(0, B, 7):
         for i in range(N):

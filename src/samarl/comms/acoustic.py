@@ -50,7 +50,7 @@ import torch
 
 from samarl.comms import quantize as qz
 from samarl.comms.beacons import BeaconType, bit_length
-from samarl.comms.channel import GilbertElliottState, sample_delivery, sound_speed_m_s, step_two_state, two_state_rates
+from samarl.comms.channel import GilbertElliottState, sound_speed_m_s, step_two_state, two_state_rates
 from samarl.comms.config import NetworkConfig
 from samarl.comms.network import (
     HeadView,
@@ -68,20 +68,18 @@ from samarl.comms.packets import (
     LINK_CLASSES,
     LOC_REPLY,
     LOC_REQUEST,
-    OVERHEARD,
     REPLY_WIDTH,
     TALLY_COLUMNS,
     TASK_WIDTH,
     _CLASS_OF_TYPE,
-    _R_VALID,
     _T_EST,
     _T_GROUP,
     _T_PHASE,
     _T_SLOT,
     _T_TARGET,
-    take,
 )
 from samarl.comms.reception import receive
+from samarl.comms.transmission import packet_contents, target_estimates_carried, transmit
 from samarl.env.seeding import independent_seeds
 from samarl.tensorstate import TensorState
 from samarl.world.tensorops import as_float, gt, le
@@ -176,7 +174,20 @@ class AcousticNetwork(Network):
         self.node_cluster = torch.cat([self.cluster, torch.tensor([-1], device=dev)])  # [R], USV-GC: -1
         self._member_slot = self.cluster * self.P + self.member_index  # [N] row of each AUV in [C * P]
 
-        # Slot tables of the bands, padded to S_c slots each and flattened to S = C * S_c.
+        self._build_slot_tables()
+        self.class_of_kind = torch.tensor([_CLASS_OF_TYPE.get(code, 0) for code in range(5)], device=dev)
+        self.reply_bits = (
+            bit_length(BeaconType.LOC_REPLY, has_detection=0),
+            bit_length(BeaconType.LOC_REPLY, has_detection=1),
+        )
+        self._build_lookups(num_envs)
+        self.state = self._blank(num_envs)
+
+    def _build_slot_tables(self) -> None:
+        """The slot tables of the bands, padded to S_c slots each and flattened to S = C * S_c: each
+        slot's beacon, follower rank, start, airtime and bits, its band's other slots (`partners`),
+        the first slot of each beacon per band, and every node's own slots (`J` at most)."""
+        C, dev = self.n_clusters, self.device
         S_c = max(len(s.slots) for s in self.schedules)
         self.S_c, self.S = S_c, C * S_c
         kind = torch.zeros(C, S_c, dtype=torch.long)
@@ -219,23 +230,18 @@ class AcousticNetwork(Network):
         usv_own = torch.full((self.J,), -1, dtype=torch.long, device=dev)
         usv_own[:C] = self.glo_request_slot
         self.usv_own = usv_own
-        self.class_of_kind = torch.tensor([_CLASS_OF_TYPE.get(code, 0) for code in range(5)], device=dev)
-        self.reply_bits = (
-            bit_length(BeaconType.LOC_REPLY, has_detection=0),
-            bit_length(BeaconType.LOC_REPLY, has_detection=1),
-        )
+
+    def _build_lookups(self, num_envs: int) -> None:
+        """Constant index tables of the hot paths."""
+        N, M, C, dev = self.n_agents, self.n_targets, self.n_clusters, self.device
         self._role_cache: tuple[torch.Tensor, ...] | None = None  # see _role_tables
-        # Constant tables of the hot paths.
         self._eye_flat = torch.eye(N, dtype=torch.bool, device=dev).flatten()  # [N * N], topology base
         self._cluster_mask = self.cluster == torch.arange(C, device=dev).unsqueeze(-1)  # [C, N] AUV n in cluster c
         self._cluster_member = self._cluster_mask.float()  # [C, N] 0/1
         self._agent_index = torch.arange(N, device=dev)  # [N]
         self._envs = torch.arange(num_envs, device=dev).unsqueeze(-1)  # [B, 1]
         self._nb_row = self._envs * (N * N) + self._agent_index  # [B, N] row (world, node 0, AUV) of [B * N * N]
-        self._fix_row = self._envs * (N * n_targets) + torch.arange(
-            n_targets, device=dev
-        )  # [B, M] (world, AUV 0, target)
-        self.state = self._blank(num_envs)
+        self._fix_row = self._envs * (N * M) + torch.arange(M, device=dev)  # [B, M] (world, AUV 0, target)
 
     # ------------------------------------------------------------------ state
     def _loss_draws(self, *shape: int) -> torch.Tensor:
@@ -322,7 +328,7 @@ class AcousticNetwork(Network):
         fresh.task_target = inp.head_assignment[env_ids].clone()
         fresh.task_slot = inp.head_ring_slot[env_ids].clone()
         fresh.task_group = inp.head_ring_group[env_ids].clone()
-        est = self._estimates(inp)[env_ids]  # [k, M, 8]
+        est = target_estimates_carried(inp)[env_ids]  # [k, M, 8]
         fresh.task_est = torch.gather(est, 1, fresh.task_target.unsqueeze(-1).expand(k, N, 8))
         fresh.task_phase = torch.gather(qz.quantize_ring_phase(inp.head_ring_phase[env_ids]), 1, fresh.task_target)
         fresh.ge = GilbertElliottState.stationary((k, self.R, self.R), self.channel, self.generator, self.device)
@@ -426,53 +432,6 @@ class AcousticNetwork(Network):
             fix_age_s=t.unsqueeze(-1) - st.fix_stamp_s.view(-1).index_select(0, fix).view(B, M),
         )
 
-    # ------------------------------------------------------------------ content
-    def _estimates(self, inp: NetworkInput) -> torch.Tensor:
-        """The heads' fused estimate of every target as the codec delivers it, [B, M, 8]."""
-        pos, vel, std, age = qz.quantize_target_estimate(
-            inp.head_est_pos, inp.head_est_vel, inp.head_est_std, inp.head_est_age_s
-        )
-        return torch.cat([pos, vel, std.unsqueeze(-1), age.unsqueeze(-1)], -1)
-
-    def _contents(self, inp: NetworkInput) -> tuple[torch.Tensor, torch.Tensor]:
-        """What every AUV's Loc_Reply [B, N, REPLY_WIDTH] (its AUV_state also that of its
-        Loc_Request, when it heads a cluster) and every cluster's Loc_Request [B, C, P, TASK_WIDTH]
-        would carry if sent now, quantised as the codec does."""
-        B, N = inp.alive.shape
-        pos_q, vel_q = qz.quantize_auv_state(inp.pos_est, inp.vel_est)
-        z_q = pos_q + qz.quantize_detection_offset(inp.det_rel_pos)  # the receiver's measured target position
-        reply = torch.cat(
-            [
-                pos_q,
-                vel_q,
-                qz.quantize_instant_reward(inp.instant_reward).unsqueeze(-1),
-                inp.error_flags.float().unsqueeze(-1),
-                inp.det_valid.float().unsqueeze(-1),
-                inp.det_target.float().unsqueeze(-1),
-                inp.det_info.flatten(-2),
-                z_q,
-            ],
-            -1,
-        )
-        C, P = self.n_clusters, self.P
-        flat = self.members.flatten()  # [C * P]
-        target = inp.head_assignment.index_select(1, flat).clamp(min=0)  # [B, C * P]
-        M = self.n_targets
-        row = (self._envs * M + target).view(-1)  # (world, target) in [B * M] of every member (B = num_envs)
-        est = self._estimates(inp).reshape(B * M, 8).index_select(0, row).view(B, C * P, 8)
-        phase = qz.quantize_ring_phase(inp.head_ring_phase).reshape(-1).index_select(0, row).view(B, C * P)
-        task = torch.cat(
-            [
-                target.float().unsqueeze(-1),
-                inp.head_ring_slot.index_select(1, flat).float().unsqueeze(-1),
-                inp.head_ring_group.index_select(1, flat).float().unsqueeze(-1),
-                est,
-                phase.unsqueeze(-1),
-            ],
-            -1,
-        )
-        return reply, task.view(B, C, P, TASK_WIDTH)
-
     # ------------------------------------------------------------------ one step
     def exchange(self, inp: NetworkInput) -> NetworkOutput:
         st, B, N = self.state, self.num_envs, self.n_agents
@@ -486,15 +445,7 @@ class AcousticNetwork(Network):
                 advance.unsqueeze(-1), step_two_state(st.deaf, *self._deaf_rates, self.loss_generator), st.deaf
             )
         elected = self._check_heads(inp, t, advance)
-
-        # The cycles: roll the slot starts when a new cycle begins; absolute times [B, S, 3].
-        k_now = torch.floor(t / self.cycle).long()
-        roll = advance & (k_now > st.cycle_index)
-        rolled = torch.cat([st.occ_start_s[..., 1:], self._cycle_starts(B).unsqueeze(-1)], -1)
-        st.occ_start_s = torch.where(roll.view(B, 1, 1), rolled, st.occ_start_s)
-        st.cycle_index = torch.where(roll, k_now, st.cycle_index)
-        shift = torch.arange(-1, 2, device=dev).view(1, 1, 3)
-        occ = (st.cycle_index.view(B, 1, 1) + shift).float() * self.cycle + st.occ_start_s  # [B, S, 3]
+        occ = self._roll_cycles(t, advance)
 
         alive_all = torch.cat([inp.alive, torch.ones(B, 1, dtype=torch.bool, device=dev)], 1)  # [B, R]
         sender, active = self._senders(alive_all)  # [B, S]
@@ -505,17 +456,10 @@ class AcousticNetwork(Network):
         fired = (in_step.sum(-1) > 0) & active & advance.unsqueeze(-1)
 
         pos_all = torch.cat([inp.true_pos, self.usv_pos.expand(B, 1, 3)], 1)  # [B, R, 3]
-        reply, task = self._contents(inp)
-        # An LC-AUV knows its own current decision without a beacon.
-        own = (role_of_agents(st.head, N) == HEAD) & advance.unsqueeze(-1)  # [B, N]
-        mine = task.flatten(1, 2).index_select(1, self._member_slot)  # [B, N, TASK_WIDTH]
-        st.task_target = torch.where(own, mine[..., _T_TARGET].long(), st.task_target)
-        st.task_slot = torch.where(own, mine[..., _T_SLOT].long(), st.task_slot)
-        st.task_group = torch.where(own, mine[..., _T_GROUP].long(), st.task_group)
-        st.task_est = torch.where(own.unsqueeze(-1), mine[..., _T_EST], st.task_est)
-        st.task_phase = torch.where(own, mine[..., _T_PHASE], st.task_phase)
-        bits_step, delivered_now, expected_now = self._transmit(
-            inp, fired, send_s, occ, sender, active, pos_all, alive_all, reply, task
+        reply, task = packet_contents(self, inp)
+        self._heads_know_their_plan(task, advance)
+        bits_step, delivered_now, expected_now = transmit(
+            self, inp, fired, send_s, occ, sender, active, pos_all, alive_all, reply, task
         )
         topology, reception, info, vec, valid = self._receive(t, advance)
 
@@ -546,6 +490,30 @@ class AcousticNetwork(Network):
             expected=expected_now,
             naive_bits=naive_broadcast_bits(inp.alive, inp.det_valid, self.cycle, self.dt) * advance,
         )
+
+    def _roll_cycles(self, t: torch.Tensor, advance: torch.Tensor) -> torch.Tensor:
+        """Roll the slot starts when a new cycle begins (ALOHA draws the next cycle's); returns every
+        slot's absolute start in the previous, this and the next cycle, [B, S, 3]."""
+        st, B = self.state, self.num_envs
+        k_now = torch.floor(t / self.cycle).long()
+        roll = advance & (k_now > st.cycle_index)
+        rolled = torch.cat([st.occ_start_s[..., 1:], self._cycle_starts(B).unsqueeze(-1)], -1)
+        st.occ_start_s = torch.where(roll.view(B, 1, 1), rolled, st.occ_start_s)
+        st.cycle_index = torch.where(roll, k_now, st.cycle_index)
+        shift = torch.arange(-1, 2, device=self.device).view(1, 1, 3)
+        return (st.cycle_index.view(B, 1, 1) + shift).float() * self.cycle + st.occ_start_s
+
+    def _heads_know_their_plan(self, task: torch.Tensor, advance: torch.Tensor) -> None:
+        """An LC-AUV knows its own current decision without a beacon: its Local_task is its row of
+        the plan (task [B, C, P, TASK_WIDTH])."""
+        st = self.state
+        own = (role_of_agents(st.head, self.n_agents) == HEAD) & advance.unsqueeze(-1)  # [B, N]
+        mine = task.flatten(1, 2).index_select(1, self._member_slot)  # [B, N, TASK_WIDTH]
+        st.task_target = torch.where(own, mine[..., _T_TARGET].long(), st.task_target)
+        st.task_slot = torch.where(own, mine[..., _T_SLOT].long(), st.task_slot)
+        st.task_group = torch.where(own, mine[..., _T_GROUP].long(), st.task_group)
+        st.task_est = torch.where(own.unsqueeze(-1), mine[..., _T_EST], st.task_est)
+        st.task_phase = torch.where(own, mine[..., _T_PHASE], st.task_phase)
 
     def _role_tables(self) -> tuple[torch.Tensor, ...]:
         """The tables that follow from the heads alone, which change only at an election: the
@@ -596,232 +564,6 @@ class AcousticNetwork(Network):
         agents[..., 0], agents[..., 1] = first, second
         return torch.cat([agents, self.usv_own.expand(B, 1, self.J)], 1)
 
-    def _transmit(self, inp, fired, send_s, occ, sender, active, pos_all, alive_all, reply, task):
-        """Send this step's packets: draw their fate at every receiver and buffer them.
-
-        Returns bits sent per node [B, R] and the packets delivered / expected at their addressees [B].
-        """
-        st, B, N, R, dev = self.state, self.num_envs, self.n_agents, self.R, self.device
-        S, C, W = self.S, self.n_clusters, REPLY_WIDTH
-        fb, fs = fired.nonzero(as_tuple=True)  # [K] the packets of this step
-        K = fb.shape[0]
-        # Gathers and scatters by flat rows of viewed tensors (index_select / index_copy_ on
-        # b * S + s and the like): the same elements as t[fb, fs], at a fraction of the cost.
-        slot_row = fb * S + fs  # [K] (world, slot) in [B * S], distinct
-        snd = take(sender.reshape(B * S), slot_row)  # [K]
-        snd_agent = snd.clamp(max=N - 1)
-        key = fb * R + snd  # [K] (world, sender) in [B * R]
-        kind = take(self.slot_kind, fs)
-        c_k = take(self.slot_cluster, fs)
-        rid = torch.arange(R, device=dev)
-        rx = take(pos_all, fb)  # [K, R, 3]
-        tx = take(pos_all.view(B * R, 3), key)  # [K, 3]
-        dist = (rx - tx.unsqueeze(1)).norm(dim=-1)  # [K, R]
-        sent_reply = take(reply.view(B * N, W), fb * N + snd_agent)  # [K, REPLY_WIDTH]
-        with_detection = sent_reply[:, _R_VALID] > 0.5
-        bits = torch.where(
-            kind == LOC_REPLY,
-            torch.where(with_detection, self.reply_bits[1], self.reply_bits[0]),
-            take(self.slot_bits, fs).long(),
-        )  # [K] exact length of each packet on the air
-        airtime = bits.float() / self.channel.bit_rate_bps
-        stamp = qz.quantize_timestamp(take(send_s.reshape(B * S), slot_row))  # header timestamp, 1 ms
-        arrive = stamp.unsqueeze(-1) + dist / self.sound_speed  # [K, R] delay d / c
-        done = arrive + airtime.unsqueeze(-1)  # reception ends
-
-        blocked = (
-            inp.obstacles.select(fb).path_blocked(tx.unsqueeze(1), rx)
-            if inp.obstacles is not None
-            else torch.zeros(K, R, dtype=torch.bool, device=dev)
-        )
-        # Half-duplex: the receiver is sending one of its own packets while this one arrives.
-        busy = self._receiver_busy(fb, occ, arrive, done)
-        # Collisions: another packet of the band (previous, this or next cycle) overlaps at the receiver.
-        hits = self._collision_hits(
-            inp.obstacles, fb, fs, snd, occ, sender, active, pos_all, rx, dist, arrive, done, blocked
-        )
-
-        ge_rows = GilbertElliottState(
-            bad=take(st.ge.bad.view(B * R, R), key)
-        )  # [K, R] burst state of the sender's links
-        delivered, _, ge_new = sample_delivery(
-            dist,
-            bits.unsqueeze(-1),
-            self.channel,
-            self.generator,
-            blocked=blocked,
-            receiver_transmitting=busy,
-            ge_state=ge_rows,
-        )
-        listening = take(alive_all, fb) & (rid != snd.unsqueeze(-1))  # [K, R]
-        delivered = delivered & (hits == 0) & listening
-        if self.loss.active:  # the extra loss of network.loss: uniform, and receivers in a deaf spell
-            lost = self._loss_draws(K, R) < self.loss.uniform
-            if st.deaf is not None:
-                lost |= take(st.deaf, fb)
-            delivered = delivered & ~lost
-        overlapped = (hits > 0) | (busy & self.channel.half_duplex)
-        # Burst states back, one row per (world, sender): the last of its packets this step.
-        order = torch.arange(K, device=dev)
-        winner = torch.full((B * R,), -1, dtype=torch.long, device=dev).scatter_reduce(0, key, order, "amax")
-        last = (take(winner, key) == order).nonzero().squeeze(-1)
-        st.ge.bad.view(B * R, R).index_copy_(0, take(key, last), take(ge_new.bad, last))  # rows distinct
-
-        # The packets' rows (world, slot) are distinct, so index_copy_ writes what t[fb, fs] = v does.
-        st.buf_delivered.view(B * S, R).index_copy_(0, slot_row, delivered)
-        st.buf_complete_s.view(B * S, R).index_copy_(0, slot_row, done)
-        st.buf_send_s.view(B * S).index_copy_(0, slot_row, stamp)
-        st.buf_sender.view(B * S).index_copy_(0, slot_row, snd)
-        st.buf_reply.view(B * S, W).index_copy_(0, slot_row, sent_reply)
-        lk = (kind == LOC_REQUEST).nonzero().squeeze(-1)
-        task_row = take(fb, lk) * C + take(c_k, lk)  # (world, cluster) in [B * C]: one Loc_Request slot per band
-        task_flat = task.reshape(B * C, self.P * TASK_WIDTH)
-        st.buf_task.view(B * C, self.P * TASK_WIDTH).index_copy_(0, task_row, take(task_flat, task_row))
-
-        # Accounting: addressee of each packet (a Loc_Reply goes to the head its sender knows), and
-        # who overheard a Loc_Reply.
-        head_k = take(st.head.view(B * C), fb * C + c_k)
-        to_head = torch.where(kind == LOC_REPLY, take(st.known_head.view(B * N), fb * N + snd_agent), head_k)  # [K]
-        addressee = (
-            torch.where(
-                (kind == GLO_REQUEST).unsqueeze(-1) | (kind == LOC_REPLY).unsqueeze(-1),
-                rid == to_head.unsqueeze(-1),
-                torch.where(
-                    (kind == LOC_REQUEST).unsqueeze(-1), self.node_cluster == c_k.unsqueeze(-1), rid == self.usv
-                ),
-            )
-            & listening
-        )  # [K, R]: live addressees
-        got = delivered & addressee
-        latency = done - stamp.unsqueeze(-1)
-        overheard = listening & ~addressee & (rid < N) & (kind == LOC_REPLY).unsqueeze(-1)
-        got_over = delivered & overheard
-        cls = take(self.class_of_kind, kind)
-        L = len(LINK_CLASSES)
-
-        def tally_rows(expected: torch.Tensor, got: torch.Tensor, packets: float) -> torch.Tensor:
-            return torch.stack(
-                [
-                    torch.full((K,), packets, device=dev),
-                    expected.sum(-1).float(),
-                    got.sum(-1).float(),
-                    (latency * got).sum(-1),
-                    (blocked & expected).sum(-1).float(),
-                    (overlapped & expected).sum(-1).float(),
-                ],
-                -1,
-            )
-
-        rows, rows_over = tally_rows(addressee, got, 1.0), tally_rows(overheard, got_over, 0.0)
-        tally = st.tally.view(B * L, len(TALLY_COLUMNS))
-        tally.index_put_((fb * L + cls,), rows, accumulate=True)
-        tally.index_put_((fb * L + OVERHEARD,), rows_over, accumulate=True)
-        st.link_tries.view(B * R, R).index_put_((key,), listening.float(), accumulate=True)
-        st.link_delivered.view(B * R, R).index_put_((key,), delivered.float(), accumulate=True)
-        bits_step = torch.zeros(B, R, device=dev).index_put_((fb, snd), bits.float(), accumulate=True)
-        st.bits_total += bits_step
-        delivered_now = torch.zeros(B, device=dev).index_add_(0, fb, got.sum(-1).float())
-        expected_now = torch.zeros(B, device=dev).index_add_(0, fb, addressee.sum(-1).float())
-        return bits_step, delivered_now, expected_now
-
-    def _receiver_busy(self, fb, occ, arrive, done):
-        """[K, R] bool: receiver r sends one of its own packets (previous, this or next cycle) while
-        packet k arrives there, own_start < done and arrive < own_end.
-
-        The own intervals are built per world, [B, R, J * 3] (no slot: one ending at -inf). A column
-        of that table can only meet a packet where one of its intervals meets [min arrive, max done]
-        of its world's packets (the same comparisons), so only those columns are compared packet by
-        packet: the same result.
-        """
-        B = self.num_envs
-        own = self._own_slots()  # [B, R, J]
-        slot = own.clamp(min=0)
-        own_start = occ[self._envs.unsqueeze(-1), slot]  # [B, R, J, 3]
-        air = torch.where(own >= 0, self.slot_airtime[slot], -math.inf)
-        own_end = (own_start + air.unsqueeze(-1)).flatten(2)  # [B, R, J * 3]
-        own_start = own_start.flatten(2)
-        first = torch.full((B,), math.inf, device=self.device).scatter_reduce(0, fb, arrive.amin(-1), "amin")
-        last = torch.full((B,), -math.inf, device=self.device).scatter_reduce(0, fb, done.amax(-1), "amax")
-        live = ((own_start < last.view(B, 1, 1)) & (own_end > first.view(B, 1, 1))).flatten(0, 1).any(0)  # [J * 3]
-        cols = live.nonzero().squeeze(-1)
-        own_start, own_end = own_start[:, :, cols][fb], own_end[:, :, cols][fb]  # [K, R, live columns]
-        return ((own_start < done.unsqueeze(-1)) & (arrive.unsqueeze(-1) < own_end)).any(-1)
-
-    def _collision_hits(self, obstacles, fb, fs, snd, occ, sender, active, pos_all, rx, dist, arrive, done, blocked):
-        """[K, R] float: how many other packets of packet k's band overlap it at receiver r, unshadowed.
-
-        A partner slot p (same band, previous / this / next cycle c) overlaps at r when
-        p_arrive < done_r and arrive_r < p_done, with p_arrive = occ + |p_pos - rx_r| / c_sound and
-        p_done = p_arrive + airtime_p, its sender active and not r, and occ >= 0. The exact test runs
-        only on the (k, p, c) that pass a broad phase on [K, P', 3] which no overlapping triple fails,
-        so `hits` is the brute-force result bit for bit:
-        - p_arrive >= occ (a distance is >= 0, and float rounding is monotone), so p_arrive < done_r
-          needs occ < max_r done;
-        - |p_pos - rx_r| <= |p_pos - tx| + |tx - rx_r| (triangle inequality; |p_pos - tx| is
-          dist[k, p_snd], the partner's sender being a node too); with 1 m more for the
-          rounding of the distances, bound = (occ + reach / c_sound) + airtime_p, computed with the
-          same monotone float operations as p_done, is >= p_done at every r, so arrive_r < p_done
-          needs min_r arrive < bound.
-        Under TDMA most partner slots lie far from the packet in time, so few candidates remain.
-        An overlapping packet does not count where its own path to r is shadowed (`obstacles` of
-        the worlds, `blocked` [K, R] of this step's packet paths: see `_paths_shadowed`).
-        """
-        K, R = done.shape
-        rid = torch.arange(R, device=self.device)
-        ps = self.partners[fs]  # [K, P']
-        kp = fb.unsqueeze(-1)
-        p_snd = sender[kp, ps]
-        p_occ = occ[kp, ps]  # [K, P', 3]
-        p_air = self.slot_airtime[ps]  # [K, P']
-        reach = dist.gather(1, p_snd) + (dist.amax(-1, keepdim=True) + 1.0)  # [K, P']
-        bound = (p_occ + (reach / self.sound_speed).unsqueeze(-1)) + p_air.unsqueeze(-1)  # [K, P', 3]
-        candidate = (
-            (p_occ < done.amax(-1).view(K, 1, 1))
-            & (arrive.amin(-1).view(K, 1, 1) < bound)
-            & active[kp, ps].unsqueeze(-1)
-            & (p_occ >= 0)  # no packets before the mission starts
-        )
-        ck, cp, cc = candidate.nonzero(as_tuple=True)  # [Q], in the order of the brute-force nonzero
-        # The distances as the full [K, P', R] cdist gives them, for the packets with a candidate:
-        # the same [P', R] problem per packet (cdist takes its per-pair or, past 25 points a side,
-        # its matmul path by those sizes).
-        rows, row_of = torch.unique_consecutive(ck, return_inverse=True)
-        q_dist = torch.cdist(pos_all[fb[rows].unsqueeze(-1), p_snd[rows]], rx[rows])[row_of, cp]  # [Q, R]
-        q_arrive = p_occ[ck, cp, cc].unsqueeze(-1) + q_dist / self.sound_speed
-        q_done = q_arrive + p_air[ck, cp].unsqueeze(-1)
-        overlap = (q_arrive < done[ck]) & (arrive[ck] < q_done) & (p_snd[ck, cp].unsqueeze(-1) != rid)  # [Q, R]
-        qi, qr = overlap.nonzero(as_tuple=True)
-        qk, qp = ck[qi], cp[qi]
-        if obstacles is not None and qk.numel() > 0:  # (TDMA: mostly no overlap at all)
-            quiet = self._paths_shadowed(obstacles, pos_all, fb, snd, blocked, fb[qk], p_snd[qk, qp], qr)
-        else:
-            quiet = torch.zeros_like(qk, dtype=torch.bool)
-        return torch.zeros(K, R, device=self.device).index_put_((qk, qr), (~quiet).float(), accumulate=True)
-
-    def _paths_shadowed(self, obstacles, pos_all, fb, snd, blocked, world, src, dst):
-        """Whether the paths src -> dst (nodes, in worlds `world`, [Q] each) are shadowed, [Q] bool.
-
-        A path's fate depends only on its world and its two end nodes, and `Obstacles.path_blocked`
-        decides each path on its own, whatever it is batched with; so the paths this step's packets (fb, snd -> r)
-        already took are read from their `blocked` [K, R], and each other distinct path is tested once.
-        """
-        B, R, dev = self.num_envs, self.R, self.device
-        K = fb.shape[0]
-        # Path (world, src, dst) -> its row in cat([blocked, fresh]), -1 while unknown; where two
-        # packets took one path, either row holds the same answer.
-        table = torch.full((B * R * R,), -1, dtype=torch.long, device=dev)
-        table[((fb * R + snd) * R).unsqueeze(-1) + torch.arange(R, device=dev)] = torch.arange(K * R, device=dev).view(
-            K, R
-        )
-        key = (world * R + src) * R + dst
-        need = torch.zeros(B * R * R, dtype=torch.bool, device=dev)
-        need[key[table[key] < 0]] = True
-        new = need.nonzero().squeeze(-1)  # [U] the other distinct paths
-        w, i, j = new // (R * R), new // R % R, new % R
-        fresh = obstacles.select(w).path_blocked(pos_all[w, i].unsqueeze(1), pos_all[w, j].unsqueeze(1)).squeeze(1)
-        table[new] = torch.arange(K * R, K * R + new.shape[0], device=dev)
-        return torch.cat([blocked.flatten(), fresh])[table[key]]
-
     def _receive(self, t: torch.Tensor, advance: torch.Tensor):
         """Apply the packets whose reception ends in this step (`samarl.comms.reception.receive`).
         Returns topology [B, N, N], reception [B, N] and the received information on every AUV's
@@ -863,38 +605,3 @@ class AcousticNetwork(Network):
 
 def _share(part: float, whole: float) -> float:
     return part / whole if whole > 0 else float("nan")
-
-
-def traffic_budget(
-    cfg: NetworkConfig, n_agents: int, n_targets: int, arena_size_m: float, depth_m: float, dt_s: float
-) -> dict[str, float]:
-    """Offered load of the beacon cycle against the modem's capacity and a naive all-to-all broadcast.
-
-    Beacons: every slot of every band's cycle once per `cycle_s` (Loc_Replies with a detection,
-    their longest form). Naive (`naive_broadcast_bits`, every AUV alive and with a detection):
-    each AUV sends its full state and detection (a Loc_Reply with a detection) to every other AUV,
-    one addressed packet each, every cycle, over the whole band; its shortest TDMA cycle holds
-    N (N - 1) such slots with the same guard.
-    """
-    band, schedules = band_schedules(cfg, n_agents, n_targets, arena_size_m, depth_m, dt_s)
-    cycle = cfg.schedule.cycle_s
-    capacity = cfg.channel.bit_rate_bps
-    beacon_bits = sum(s.bits for sched in schedules for s in sched.slots)
-    auv_bits = sum(s.bits for sched in schedules for s in sched.slots if s.sender_role != "usv")
-    reply_bits = bit_length(BeaconType.LOC_REPLY, has_detection=1)
-    everyone = torch.ones(1, n_agents, dtype=torch.bool)
-    naive_bits = float(naive_broadcast_bits(everyone, everyone, cycle, cycle))  # one cycle's packets
-    guard_s = schedules[0].guard_s
-    return {
-        "capacity_bps": capacity,
-        "cycle_s": cycle,
-        "beacon_bits_per_cycle": float(beacon_bits),
-        "beacon_load_bps": beacon_bits / cycle,
-        "beacon_bits_per_auv_s": auv_bits / cycle / n_agents,
-        "beacon_share_of_capacity": beacon_bits / cycle / capacity,
-        "naive_bits_per_cycle": float(naive_bits),
-        "naive_load_bps": naive_bits / cycle,
-        "naive_bits_per_auv_s": naive_bits / cycle / n_agents,
-        "naive_share_of_capacity": naive_bits / cycle / capacity,
-        "naive_cycle_s": n_agents * (n_agents - 1) * (reply_bits / capacity + guard_s),
-    }

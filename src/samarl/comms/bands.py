@@ -1,5 +1,5 @@
 """The clusters' frequency bands (FDMA) and the TDMA slot table of each band, checked to fit the
-beacon cycle."""
+beacon cycle; the offered load of that cycle against the modem's capacity (`traffic_budget`)."""
 
 from __future__ import annotations
 
@@ -7,9 +7,10 @@ import math
 
 import torch
 
+from samarl.comms.beacons import BeaconType, bit_length
 from samarl.comms.channel import sound_speed_m_s
 from samarl.comms.config import ChannelConfig, NetworkConfig
-from samarl.comms.network import cluster_of_agents, cluster_of_targets
+from samarl.comms.network import cluster_of_agents, cluster_of_targets, naive_broadcast_bits
 from samarl.comms.schedule import Schedule, ScheduleError, build_schedule
 
 
@@ -65,3 +66,38 @@ def band_schedules(
             f"{dt_s:g} s = {longest + reach_s + dt_s:.3f} s ({where})"
         )
     return band, schedules
+
+
+def traffic_budget(
+    cfg: NetworkConfig, n_agents: int, n_targets: int, arena_size_m: float, depth_m: float, dt_s: float
+) -> dict[str, float]:
+    """Offered load of the beacon cycle against the modem's capacity and a naive all-to-all broadcast.
+
+    Beacons: every slot of every band's cycle once per `cycle_s` (Loc_Replies with a detection,
+    their longest form). Naive (`naive_broadcast_bits`, every AUV alive and with a detection):
+    each AUV sends its full state and detection (a Loc_Reply with a detection) to every other AUV,
+    one addressed packet each, every cycle, over the whole band; its shortest TDMA cycle holds
+    N (N - 1) such slots with the same guard.
+    """
+    band, schedules = band_schedules(cfg, n_agents, n_targets, arena_size_m, depth_m, dt_s)
+    cycle = cfg.schedule.cycle_s
+    capacity = cfg.channel.bit_rate_bps
+    beacon_bits = sum(s.bits for sched in schedules for s in sched.slots)
+    auv_bits = sum(s.bits for sched in schedules for s in sched.slots if s.sender_role != "usv")
+    reply_bits = bit_length(BeaconType.LOC_REPLY, has_detection=1)
+    everyone = torch.ones(1, n_agents, dtype=torch.bool)
+    naive_bits = float(naive_broadcast_bits(everyone, everyone, cycle, cycle))  # one cycle's packets
+    guard_s = schedules[0].guard_s
+    return {
+        "capacity_bps": capacity,
+        "cycle_s": cycle,
+        "beacon_bits_per_cycle": float(beacon_bits),
+        "beacon_load_bps": beacon_bits / cycle,
+        "beacon_bits_per_auv_s": auv_bits / cycle / n_agents,
+        "beacon_share_of_capacity": beacon_bits / cycle / capacity,
+        "naive_bits_per_cycle": float(naive_bits),
+        "naive_load_bps": naive_bits / cycle,
+        "naive_bits_per_auv_s": naive_bits / cycle / n_agents,
+        "naive_share_of_capacity": naive_bits / cycle / capacity,
+        "naive_cycle_s": n_agents * (n_agents - 1) * (reply_bits / capacity + guard_s),
+    }
