@@ -79,7 +79,7 @@ from samarl.comms.packets import (
     _T_TARGET,
 )
 from samarl.comms.reception import receive
-from samarl.comms.transmission import packet_contents, target_estimates_carried, transmit
+from samarl.comms.transmission import packet_contents, target_estimates_carried, traffic_totals, transmit
 from samarl.env.seeding import independent_seeds
 from samarl.tensorstate import TensorState
 from samarl.world.tensorops import as_float, gt, le
@@ -572,26 +572,8 @@ class AcousticNetwork(Network):
 
     # ------------------------------------------------------------------ accounting
     def traffic(self, env_ids: torch.Tensor | None = None) -> dict[str, dict[str, float]]:
-        """Totals since the reset over the worlds `env_ids` (default all): per link class the
-        packets sent, receptions expected and delivered, the delivery ratio, the mean latency [s],
-        the shares of the expected receptions shadowed and overlapped; and the bits per AUV per second."""
-        st = self.state if env_ids is None else self.state.select(env_ids)
-        tally = st.tally.sum(0)  # [L, TALLY]
-        out: dict[str, dict[str, float]] = {}
-        for i, name in enumerate(LINK_CLASSES):
-            packets, expected, delivered, latency, shadow, overlap = (float(v) for v in tally[i])
-            out[name] = {
-                "packets": packets,
-                "expected": expected,
-                "delivered": delivered,
-                "delivery_ratio": _share(delivered, expected),
-                "latency_s": _share(latency, delivered),
-                "shadowed_share": _share(shadow, expected),
-                "overlapped_share": _share(overlap, expected),
-            }
-        elapsed = float(st.last_time_s.clamp(min=self.dt).sum())
-        out["all"] = {"bits_per_auv_s": float(st.bits_total[:, : self.n_agents].sum()) / (elapsed * self.n_agents)}
-        return out
+        """Totals since the reset over the worlds `env_ids` (default all): `transmission.traffic_totals`."""
+        return traffic_totals(self, env_ids)
 
     def link_delivery_ratio(self) -> torch.Tensor:
         """[B, R, R] delivered / tried on every directed link since the reset (nan where never tried)."""
@@ -601,7 +583,3 @@ class AcousticNetwork(Network):
             st.link_delivered / st.link_tries.clamp(min=1.0),
             torch.full_like(st.link_tries, math.nan),
         )
-
-
-def _share(part: float, whole: float) -> float:
-    return part / whole if whole > 0 else float("nan")

@@ -321,6 +321,33 @@ def account(net: AcousticNetwork, p: OnAir, f: Fates) -> tuple[torch.Tensor, tor
     return bits_step, delivered_now, expected_now
 
 
+def traffic_totals(net: AcousticNetwork, env_ids: torch.Tensor | None = None) -> dict[str, dict[str, float]]:
+    """Totals since the reset over the worlds `env_ids` (default all): per link class the
+    packets sent, receptions expected and delivered, the delivery ratio, the mean latency [s],
+    the shares of the expected receptions shadowed and overlapped; and the bits per AUV per second."""
+    st = net.state if env_ids is None else net.state.select(env_ids)
+    tally = st.tally.sum(0)  # [L, TALLY]
+    out: dict[str, dict[str, float]] = {}
+    for i, name in enumerate(LINK_CLASSES):
+        packets, expected, delivered, latency, shadow, overlap = (float(v) for v in tally[i])
+        out[name] = {
+            "packets": packets,
+            "expected": expected,
+            "delivered": delivered,
+            "delivery_ratio": _share(delivered, expected),
+            "latency_s": _share(latency, delivered),
+            "shadowed_share": _share(shadow, expected),
+            "overlapped_share": _share(overlap, expected),
+        }
+    elapsed = float(st.last_time_s.clamp(min=net.dt).sum())
+    out["all"] = {"bits_per_auv_s": float(st.bits_total[:, : net.n_agents].sum()) / (elapsed * net.n_agents)}
+    return out
+
+
+def _share(part: float, whole: float) -> float:
+    return part / whole if whole > 0 else float("nan")
+
+
 def receiver_busy(net: AcousticNetwork, fb, occ, arrive, done) -> torch.Tensor:
     """[K, R] bool: receiver r sends one of its own packets (previous, this or next cycle) while
     packet k arrives there, own_start < done and arrive < own_end.
