@@ -98,31 +98,9 @@ class TrackingScenario:
         point facing its targets, the targets 100-300 m away, the USV's coarse fix of each."""
         cfg, gen, dev = self.cfg, env.generator, env.device
         N, M = env.n_agents, env.n_targets
-        half = env.arena_size / 2.0
         terrain = Terrain.sample(cfg.world.arena, k, gen, dev)
-
-        # Launch point per cluster, then AUVs dispersed around it (docs/environment.md: World initial placement).
-        margin = min(0.6 * half, 100.0 + cfg.episode.launch_spread_m)
-        launch_xy = (torch.rand(k, env.n_clusters, 2, generator=gen, device=dev) * 2 - 1) * (half - margin)
-        radius = cfg.episode.launch_spread_m * torch.sqrt(torch.rand(k, N, generator=gen, device=dev))
-        angle = 2 * math.pi * torch.rand(k, N, generator=gen, device=dev)
-        auv_xy = launch_xy[:, env.cluster] + torch.stack([radius * torch.cos(angle), radius * torch.sin(angle)], -1)
-        auv_z = -cfg.episode.launch_depth_m + 5.0 * (torch.rand(k, N, generator=gen, device=dev) * 2 - 1)
-        auv_pos = torch.cat([auv_xy, auv_z.unsqueeze(-1)], -1)  # [k, N, 3]
-
-        # Targets 100-300 m from their cluster's launch point, inside the arena and the depth band.
-        lo, hi = cfg.episode.target_distance_m
-        dist = lo + (hi - lo) * torch.rand(k, M, generator=gen, device=dev)
-        bearing = 2 * math.pi * torch.rand(k, M, generator=gen, device=dev)
-        tgt_xy = launch_xy[:, env.target_cluster] + torch.stack(
-            [dist * torch.cos(bearing), dist * torch.sin(bearing)], -1
-        )
-        wall = cfg.world.targets.wall_margin_m
-        tgt_xy = tgt_xy.clamp(-half + wall, half - wall)
-        d_lo, d_hi = cfg.world.targets.depth_band_m
-        tgt_z = -(d_lo + (d_hi - d_lo) * torch.rand(k, M, generator=gen, device=dev))
-        tgt_pos = torch.cat([tgt_xy, tgt_z.unsqueeze(-1)], -1)  # [k, M, 3]
-
+        launch_xy, auv_pos = self.launch_positions(env, k)
+        tgt_pos = self.target_positions(env, launch_xy)
         obstacles = Obstacles.sample(
             cfg.world.obstacles,
             terrain,
@@ -134,22 +112,7 @@ class TrackingScenario:
             keep_out_radius=cfg.world.obstacles.clearance_m,
         )
         current = OceanCurrent.sample(cfg.world.currents, env.arena_size, k, gen, dev)
-        # Face the centroid of the cluster's targets at launch.
-        centroid = torch.zeros(k, env.n_clusters, 2, device=dev).index_add_(1, env.target_cluster, tgt_xy)
-        centroid = centroid / torch.bincount(env.target_cluster, minlength=env.n_clusters).clamp(min=1).view(1, -1, 1)
-        to_c = centroid[:, env.cluster] - auv_xy
-        yaw = torch.atan2(to_c[..., 1], to_c[..., 0])
-        zeros = torch.zeros(k, N, device=dev)
-        auv = AUVState(
-            pos=auv_pos,
-            yaw=yaw,
-            pitch=zeros.clone(),
-            surge=zeros.clone(),
-            yaw_rate=zeros.clone(),
-            pitch_rate=zeros.clone(),
-            vel_water=torch.zeros(k, N, 3, device=dev),
-            vel_ground=torch.zeros(k, N, 3, device=dev),
-        )
+        auv = launch_state(env, auv_pos, tgt_pos)
         targets = TargetState.sample(
             cfg.world.targets, tgt_pos, k, gen, dev, terrain, arena_size=env.arena_size, obstacles=obstacles
         )
@@ -186,6 +149,36 @@ class TrackingScenario:
             last_flags=filled(0, N, dtype=torch.int32),
             step_count=filled(0, dtype=torch.long),
         )
+
+    def launch_positions(self, env: TrackingEnv, k: int) -> tuple[torch.Tensor, torch.Tensor]:
+        """A launch point per cluster [k, C, 2] and the AUVs dispersed around it [k, N, 3]
+        (docs/environment.md: World, initial placement)."""
+        ep, gen, dev = self.cfg.episode, env.generator, env.device
+        N, half = env.n_agents, env.arena_size / 2.0
+        margin = min(0.6 * half, 100.0 + ep.launch_spread_m)
+        launch_xy = (torch.rand(k, env.n_clusters, 2, generator=gen, device=dev) * 2 - 1) * (half - margin)
+        radius = ep.launch_spread_m * torch.sqrt(torch.rand(k, N, generator=gen, device=dev))
+        angle = 2 * math.pi * torch.rand(k, N, generator=gen, device=dev)
+        auv_xy = launch_xy[:, env.cluster] + torch.stack([radius * torch.cos(angle), radius * torch.sin(angle)], -1)
+        auv_z = -ep.launch_depth_m + 5.0 * (torch.rand(k, N, generator=gen, device=dev) * 2 - 1)
+        return launch_xy, torch.cat([auv_xy, auv_z.unsqueeze(-1)], -1)
+
+    def target_positions(self, env: TrackingEnv, launch_xy: torch.Tensor) -> torch.Tensor:
+        """Targets 100-300 m (`target_distance_m`) from their cluster's launch point, inside the
+        arena and the depth band, [k, M, 3]."""
+        cfg, gen, dev = self.cfg, env.generator, env.device
+        k, M, half = launch_xy.shape[0], env.n_targets, env.arena_size / 2.0
+        lo, hi = cfg.episode.target_distance_m
+        dist = lo + (hi - lo) * torch.rand(k, M, generator=gen, device=dev)
+        bearing = 2 * math.pi * torch.rand(k, M, generator=gen, device=dev)
+        tgt_xy = launch_xy[:, env.target_cluster] + torch.stack(
+            [dist * torch.cos(bearing), dist * torch.sin(bearing)], -1
+        )
+        wall = cfg.world.targets.wall_margin_m
+        tgt_xy = tgt_xy.clamp(-half + wall, half - wall)
+        d_lo, d_hi = cfg.world.targets.depth_band_m
+        tgt_z = -(d_lo + (d_hi - d_lo) * torch.rand(k, M, generator=gen, device=dev))
+        return torch.cat([tgt_xy, tgt_z.unsqueeze(-1)], -1)
 
     def begin_episodes(self, env: TrackingEnv, env_ids: torch.Tensor) -> None:
         """The launch plan for the new worlds `env_ids`, and every track started from the USV's
@@ -460,6 +453,26 @@ class TrackingScenario:
             "time": time_frac,
         }
         return torch.cat([parts[name] for name, _ in self.state_layout], -1)
+
+
+def launch_state(env: TrackingEnv, auv_pos: torch.Tensor, tgt_pos: torch.Tensor) -> AUVState:
+    """The AUVs at rest at `auv_pos` [k, N, 3], each facing the centroid of its cluster's targets."""
+    k, N, dev = auv_pos.shape[0], env.n_agents, env.device
+    auv_xy, tgt_xy = auv_pos[..., :2], tgt_pos[..., :2]
+    centroid = torch.zeros(k, env.n_clusters, 2, device=dev).index_add_(1, env.target_cluster, tgt_xy)
+    centroid = centroid / torch.bincount(env.target_cluster, minlength=env.n_clusters).clamp(min=1).view(1, -1, 1)
+    to_c = centroid[:, env.cluster] - auv_xy
+    zeros = torch.zeros(k, N, device=dev)
+    return AUVState(
+        pos=auv_pos,
+        yaw=torch.atan2(to_c[..., 1], to_c[..., 0]),
+        pitch=zeros.clone(),
+        surge=zeros.clone(),
+        yaw_rate=zeros.clone(),
+        pitch_rate=zeros.clone(),
+        vel_water=torch.zeros(k, N, 3, device=dev),
+        vel_ground=torch.zeros(k, N, 3, device=dev),
+    )
 
 
 def wall_offsets(pos: torch.Tensor, arena_size: float) -> torch.Tensor:
