@@ -48,6 +48,7 @@ import torch.multiprocessing as mp
 
 from samarl.env.seeding import independent_seeds
 from samarl.env.spec import StepResult, as_actions, batch_size
+from samarl.execution.mapper import ACTION_DIM
 from samarl.processes import exit_with_parent
 
 _START_TIMEOUT_S = 300.0  # a worker imports torch and samarl and builds its shard
@@ -219,7 +220,7 @@ class ShardedEnv:
         self.seed = int(seed) if seed is not None else int(torch.randint(2**31, (1,)).item())
         seeds = independent_seeds(self.seed, workers)
         self.n_agents = cfg.episode.n_auvs
-        self._actions = torch.zeros(num_envs, self.n_agents, 3).share_memory_()
+        self._actions = torch.zeros(num_envs, self.n_agents, ACTION_DIM).share_memory_()
         # Shard 0 is stepped here, in the calling process, while the others step theirs: W shards
         # keep W cores busy with W - 1 extra processes.
         self._local = TrackingEnv(cfg, num_envs=self.sizes[0], device="cpu", seed=seeds[0], autoreset=autoreset)
@@ -256,7 +257,7 @@ class ShardedEnv:
         return self._merge(self._results(self._call("reset", seeds)))
 
     def step(self, actions: torch.Tensor) -> StepResult:
-        self._actions.copy_(as_actions(actions, self.num_envs, self.n_agents))
+        self._actions.copy_(as_actions(actions, self.num_envs, self.spec))
         return self._merge(self._results(self._call("step", [None] * self.workers)))
 
     def state_dict(self) -> dict[str, Any]:

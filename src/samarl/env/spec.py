@@ -71,13 +71,15 @@ class BatchedMultiAgentEnv(Protocol):
     def step(self, actions: torch.Tensor) -> StepResult: ...
 
 
-def as_actions(actions, num_envs: int, n_agents: int, device: torch.device | str = "cpu") -> torch.Tensor:
-    """`actions` as a float32 tensor [num_envs, n_agents, 3] on `device`; ValueError naming the shape
-    expected, or the non-finite values, otherwise."""
+def as_actions(actions, num_envs: int, spec: EnvSpec, device: torch.device | str = "cpu") -> torch.Tensor:
+    """`actions` as a float32 tensor [num_envs, spec.n_agents, spec.act_dim] on `device`; ValueError
+    naming the shape expected, or the non-finite values, otherwise."""
     actions = torch.as_tensor(actions, dtype=torch.float32, device=device)
-    expected = (num_envs, n_agents, 3)
+    expected = (num_envs, spec.n_agents, spec.act_dim)
     if tuple(actions.shape) != expected:
-        raise ValueError(f"actions must have shape {expected} (envs, agents, 3), got {tuple(actions.shape)}")
+        raise ValueError(
+            f"actions must have shape {expected} (envs, agents, {spec.act_dim}), got {tuple(actions.shape)}"
+        )
     if not torch.isfinite(actions).all():
         raise ValueError("actions contain NaN or inf")
     return actions

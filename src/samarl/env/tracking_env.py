@@ -36,6 +36,7 @@ from samarl.env.state import EnvState, from_flat
 from samarl.env.tasking import head_view
 from samarl.execution.flags import ErrorFlag, raise_flag
 from samarl.execution.layer import ExecutionLayer
+from samarl.execution.mapper import ACTION_DIM
 from samarl.perception.ego import ego_estimate
 from samarl.perception.sonar import active_sonar, passive_sonar, sonar_geometry
 from samarl.perception.tracker import (
@@ -100,7 +101,7 @@ class TrackingEnv:
             n_agents=self.n_agents,
             obs_dim=self.layout.size,
             state_dim=self.scenario.state_dim,
-            act_dim=3,
+            act_dim=ACTION_DIM,
             n_scenes=N_SCENES,
             episode_limit=self.max_steps,
         )
@@ -223,7 +224,7 @@ class TrackingEnv:
         """One control cycle of every world: the paper's pipeline, layer by layer."""
         if not self._initialised:
             raise RuntimeError("call reset() before step()")
-        actions = self._admit(as_actions(actions, self.num_envs, self.n_agents, self.device))
+        actions = self._admit(as_actions(actions, self.num_envs, self.spec, self.device))
         approach_before = self.scenario.approach_distance(self)  # the shaping's Phi(s), the assignment in force
         flags, collisions = self._execute(actions)
         net = self._sense_and_communicate()

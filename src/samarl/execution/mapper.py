@@ -20,6 +20,7 @@ from samarl.world.auv import AUVState
 from samarl.world.config import AUVConfig
 from samarl.world.tensorops import channels_first, ge, lt, select
 
+ACTION_DIM = 3  # an AUV's action: its commanded velocity over ground / v_max, (x, y, z) in [-1, 1]
 _STILL_M_S = 1e-3  # below this horizontal command the heading setpoint keeps the current heading
 
 
