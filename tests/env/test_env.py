@@ -282,3 +282,15 @@ def test_a_scenario_subclass_changes_the_task_and_not_the_engine():
         a, b = plain.step(actions), doubled.step(actions)
         assert torch.equal(b.reward, 2 * a.reward) and torch.equal(b.obs, a.obs)  # the engine unchanged
         assert bool(b.terminated.all()) == (step == 2) and not bool(a.terminated.any())
+
+
+def test_make_env_takes_a_scenario_class_in_one_process_only():
+    from samarl.env.scenario import TrackingScenario
+
+    class Plain(TrackingScenario):
+        pass
+
+    env = samarl.make_env("4v2-calm", num_envs=2, seed=0, scenario=Plain)
+    assert isinstance(env.scenario, Plain) and env.scenario.cfg is env.cfg
+    with pytest.raises(ValueError, match="scenario= runs in one process"):
+        samarl.make_env("4v2-calm", num_envs=2, scenario=Plain, workers=2)

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from typing import Any, Mapping
+from typing import Any, Callable, Mapping
 
 import torch
 
@@ -39,11 +39,14 @@ def make_env(
     overrides: Mapping[str, Any] | None = None,
     workers: int = 1,
     worker_spin_s: float | None = None,
+    scenario: Callable[[ScenarioConfig], Any] | None = None,
     **section_overrides: Any,
 ):
     """A batched `TrackingEnv` of `num_envs` worlds, or with `workers` > 1 a `ShardedEnv` that
     steps them in that many processes (CPU only; see `samarl.env.sharded` for what differs;
     `worker_spin_s`: how long its processes poll before they block, default `sharded.SPIN_S`).
+    `scenario`: a `TrackingScenario` subclass (called with the resolved configuration) whose
+    hooks replace the tracking task's (samarl.env.scenario); one process only.
 
     >>> env = make_env("4v2-calm", num_envs=16, seed=0, reward={"w_track": 2.0})
     >>> result = env.reset()
@@ -55,6 +58,8 @@ def make_env(
         raise ValueError(f"workers={workers} must be at least 1")
     if worker_spin_s is not None and workers == 1:
         raise ValueError("worker_spin_s applies to worker processes: it needs workers > 1")
+    if scenario is not None and workers > 1:
+        raise ValueError("scenario= runs in one process: use workers=1 (the worker processes build the default task)")
     cfg = resolve_config(preset, overrides, **section_overrides)
     if workers > 1:
         from samarl.env.sharded import SPIN_S, ShardedEnv
@@ -63,7 +68,8 @@ def make_env(
         return ShardedEnv(
             cfg, num_envs=num_envs, workers=workers, seed=seed, autoreset=autoreset, device=device, spin_s=spin
         )
-    return TrackingEnv(cfg, num_envs=num_envs, device=device, seed=seed, autoreset=autoreset)
+    task = None if scenario is None else scenario(cfg)
+    return TrackingEnv(cfg, num_envs=num_envs, device=device, seed=seed, autoreset=autoreset, scenario=task)
 
 
 def make_parallel_env(
