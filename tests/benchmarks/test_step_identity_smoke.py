@@ -8,7 +8,7 @@ import pytest
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[2]))  # the repository root, for `benchmarks`
 
-import samarl.env.tracking_env as tracking_env  # noqa: E402
+import samarl.env.scenario as scenario  # noqa: E402
 from benchmarks import step_identity  # noqa: E402
 
 
@@ -16,13 +16,13 @@ def test_the_same_code_gives_the_same_fingerprints_and_a_change_is_named(monkeyp
     cases = step_identity.CASES["quick"]
     before = step_identity.record(cases)
     assert step_identity.differences(before, step_identity.record(cases)) == {cases[0].name: []}
-    pick = tracking_env.smallest_k  # the teammates' order in the observation
+    pick = scenario.smallest_k  # the teammates' order in the observation
 
     def reversed_pick(values, k):
         low, index = pick(values, k)
         return low.flip(0), index.flip(0)
 
-    monkeypatch.setattr(tracking_env, "smallest_k", reversed_pick)
+    monkeypatch.setattr(scenario, "smallest_k", reversed_pick)
     changed = step_identity.differences(before, step_identity.record(cases))[cases[0].name]
     assert "reset.obs" in changed and changed[0] == "reset.obs"  # named, in step order
     assert not any(name.startswith("reset.state") for name in changed)  # the global state has no teammate order
