@@ -93,7 +93,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         write_json(
             args.json,
             {
-                "command": command_line("benchmarks/soak.py", argv),
+                "command": command_line("soak.py", argv),
                 "machine": machine_info(("torch",)),
                 "preset": args.preset,
                 "num_envs": args.num_envs,
