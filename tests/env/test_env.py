@@ -274,7 +274,21 @@ def test_a_scenario_subclass_changes_the_task_and_not_the_engine():
             terminated, truncated = super().episode_ends(env, collisions)
             return terminated | (env.worlds.step_count >= 3), truncated
 
+    class Counted(TrackingScenario):  # the allocation and its adoption are hooks a subclass overrides too
+        calls = {"allocate": 0, "act_on": 0}
+
+        def allocate(self, env, env_ids, force=False):
+            self.calls["allocate"] += 1
+            super().allocate(env, env_ids, force)
+
+        def act_on(self, env, mask, *task, restart):
+            self.calls["act_on"] += 1
+            super().act_on(env, mask, *task, restart=restart)
+
     cfg = load_config("4v2-calm")
+    counted = TrackingEnv(cfg, num_envs=2, seed=5, scenario=Counted(cfg))
+    counted.reset(), counted.step(torch.zeros(2, 4, 3))
+    assert Counted.calls["allocate"] >= 1 and Counted.calls["act_on"] >= 2  # the launch plan, the step's Local_task
     plain, doubled = TrackingEnv(cfg, num_envs=3, seed=5), TrackingEnv(cfg, num_envs=3, seed=5, scenario=Doubled(cfg))
     plain.reset(), doubled.reset()
     actions = torch.rand(3, 4, 3, generator=torch.Generator().manual_seed(1)) * 2 - 1

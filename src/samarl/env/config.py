@@ -105,6 +105,16 @@ class EpisodeConfig(StrictModel):
         "(1: every episode; below 1, training sees teams with and without the fault)",
     )
 
+    @property
+    def has_faults(self) -> bool:
+        """Whether the episode schedules a fault (`failed_auvs`, `failed_heads`, `failed_followers`)."""
+        return bool(self.failed_auvs or self.failed_heads or self.failed_followers)
+
+    def without_faults(self) -> "EpisodeConfig":
+        """This episode with no scheduled fault (and the fault settings at their defaults)."""
+        clear = {"failed_auvs": [], "failed_heads": 0, "failed_followers": 0, "fail_at_step": 0, "fault_share": 1.0}
+        return self.model_copy(update=clear)
+
     @model_validator(mode="after")
     def _teams(self) -> "EpisodeConfig":
         if self.n_targets > self.n_auvs:

@@ -85,8 +85,7 @@ class TrackingScenario:
         n, m = cfg.episode.n_auvs, cfg.episode.n_targets
         self.layout = ObservationLayout(cfg.perception.k_neighbors)
         self.state_layout = state_layout(n, m, cfg.world.obstacles.count_max)  # its segments, in order
-        self.allocate = Allocator()  # allocate(env, env_ids, force=False)
-        self.act_on = act_on
+        self._allocator = Allocator()
 
     @property
     def state_dim(self) -> int:
@@ -193,6 +192,16 @@ class TrackingScenario:
         )
         worlds.track.age_s[mask] = cfg.perception.tracker.fresh_age_s
 
+    def allocate(self, env: TrackingEnv, env_ids: torch.Tensor, force: bool = False) -> None:
+        """The cluster heads' balanced assignment with hysteresis for `env_ids` (`env.tasking.Allocator`);
+        `force`: the launch plan, every position known."""
+        self._allocator(env, env_ids, force)
+
+    def act_on(self, env: TrackingEnv, mask: torch.Tensor, *task: torch.Tensor, restart: bool) -> None:
+        """The AUVs of `mask` take up the Local_task `task` = (target, slot, group, phase, est_pos,
+        est_std) they received (`env.tasking.act_on`)."""
+        act_on(env, mask, *task, restart=restart)
+
     def target_estimates(self, env: TrackingEnv, view: HeadView | None) -> Estimates:
         """The heads' fused estimate of every target (`env.tasking.target_estimates`)."""
         return target_estimates(env, view)
@@ -293,13 +302,14 @@ class TrackingScenario:
         )
 
     # ------------------------------------------------------------------ scenes
-    def scenes(self, env: TrackingEnv, clearance: torch.Tensor) -> torch.Tensor:
-        """Each AUV's scene label, [B, N] long (env.scenes)."""
+    def scenes(self, env: TrackingEnv, clearance: torch.Tensor, dist: torch.Tensor | None = None) -> torch.Tensor:
+        """Each AUV's scene label, [B, N] long (samarl.env.scenes); `dist`: the distances to the
+        targets, if known."""
         cfg = self.cfg
         return label_scenes(
             clearance,
             env.worlds.track.age_s,
-            self.dist_to_target(env),
+            self.dist_to_target(env) if dist is None else dist,
             obstacle_range_m=cfg.episode.scene_obstacle_range_m,
             fresh_age_s=cfg.perception.tracker.fresh_age_s,
             d_target_m=cfg.reward.d_target_m,

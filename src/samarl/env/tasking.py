@@ -137,7 +137,9 @@ class Allocator:
         pos = torch.gather(tgt_pos, 1, worlds.task_target.unsqueeze(-1).expand(-1, -1, 3))
         std = torch.gather(tgt_var, 1, worlds.task_target).div(3).sqrt()
         phase = torch.gather(worlds.task_phase, 1, worlds.task_target)
-        act_on(env, adopt, worlds.task_target, worlds.task_slot, worlds.task_group, phase, pos, std, restart=not force)
+        env.scenario.act_on(
+            env, adopt, worlds.task_target, worlds.task_slot, worlds.task_group, phase, pos, std, restart=not force
+        )
 
     def _solve(
         self,

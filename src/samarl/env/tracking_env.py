@@ -122,9 +122,7 @@ class TrackingEnv:
         self.row_base = torch.arange(num_envs * self.n_agents, device=self.device).view(num_envs, self.n_agents)
         self._alloc_period_steps = max(1, round(cfg.network.allocation.period_s / self.dt))
         self._failed = torch.as_tensor(cfg.episode.failed_auvs, dtype=torch.long, device=self.device)  # [F]
-        self._faults_scheduled = bool(
-            cfg.episode.failed_auvs or cfg.episode.failed_heads or cfg.episode.failed_followers
-        )
+        self._faults_scheduled = cfg.episode.has_faults
         self._initialised = False
 
     # ------------------------------------------------------------------ reset
@@ -188,9 +186,11 @@ class TrackingEnv:
         self._switch_off(env_ids, failing)
 
     def _switch_off(self, env_ids: torch.Tensor, failing: torch.Tensor) -> None:
-        """AUVs `failing [k, N]` of the worlds `env_ids [k]` stop; their heads re-plan the task."""
+        """AUVs `failing [k, N]` of the worlds `env_ids [k]` stop; the heads of the worlds where one
+        did re-plan the task (a world spared, `fault_share`, keeps its plan)."""
+        hit = (failing & self.worlds.alive[env_ids]).any(-1)
         self.worlds.alive[env_ids] &= ~failing
-        self.scenario.allocate(self, torch.unique(env_ids))
+        self.scenario.allocate(self, torch.unique(env_ids[hit]))
 
     def _scheduled_faults(self, env_ids: torch.Tensor) -> torch.Tensor:
         """[k, N] bool, the AUVs of worlds `env_ids` that the episode's faults switch off now: the
@@ -244,6 +244,7 @@ class TrackingEnv:
             truncated=truncated,
             net=net,
             clearance=clearance,
+            dist=geometry.dist,
             info=info,
         )
         return self._end_episodes(result, terminated | truncated)
@@ -253,11 +254,7 @@ class TrackingEnv:
         if self._faults_scheduled:
             due = torch.nonzero(self.worlds.step_count == self.cfg.episode.fail_at_step).squeeze(-1)
             if len(due):
-                failing = self._scheduled_faults(due)
-                if self.cfg.episode.fault_share < 1.0:  # the worlds spared keep their plan
-                    struck = failing.any(-1)
-                    due, failing = due[struck], failing[struck]
-                self._switch_off(due, failing)
+                self._switch_off(due, self._scheduled_faults(due))
         return actions.clamp(-1.0, 1.0) * self.worlds.alive.unsqueeze(-1)
 
     def _execute(self, actions: torch.Tensor) -> tuple[torch.Tensor, CollisionInfo]:
@@ -508,10 +505,12 @@ class TrackingEnv:
         truncated: torch.Tensor | None = None,
         net: NetworkOutput | None = None,
         clearance: torch.Tensor | None = None,
+        dist: torch.Tensor | None = None,
         info: dict[str, Any] | None = None,
     ) -> StepResult:
         """The StepResult of the worlds as they are: the scenario's observation, global state and
-        scene labels; without `net` (a reset) the network exchanges once with nothing detected."""
+        scene labels; without `net` (a reset) the network exchanges once with nothing detected.
+        `clearance`, `dist` (to the targets): this step's, where already computed."""
         B, N = self.num_envs, self.n_agents
         if first:
             self._update_obstacle_view()
@@ -523,7 +522,7 @@ class TrackingEnv:
         if not bool(self.worlds.alive.all()):  # a lost AUV observes zeros (times 1 would change nothing)
             obs.mul_(as_float(self.worlds.alive).unsqueeze(-1))
         state = self.scenario.global_state(self, net.topology)
-        scene = self.scenario.scenes(self, clearance)
+        scene = self.scenario.scenes(self, clearance, dist)
         zeros_b = torch.zeros(B, dtype=torch.bool, device=self.device)
         zeros = torch.zeros(B, N, device=self.device)
         info = {} if info is None else info

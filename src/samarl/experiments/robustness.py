@@ -320,17 +320,6 @@ def markdown(result: dict[str, Any]) -> str:
     return "\n".join(lines)
 
 
-def _has_faults(cfg: ScenarioConfig) -> bool:
-    ep = cfg.episode
-    return bool(ep.failed_auvs or ep.failed_heads or ep.failed_followers)
-
-
-def _without_faults(cfg: ScenarioConfig) -> ScenarioConfig:
-    """`cfg` with no scheduled faults: the nominal world of a run trained under faults."""
-    clear = {"failed_auvs": [], "failed_heads": 0, "failed_followers": 0, "fail_at_step": 0, "fault_share": 1.0}
-    return cfg.model_copy(update={"episode": cfg.episode.model_copy(update=clear)})
-
-
 def _policy_groups(runs: Sequence[str]) -> list[dict[str, Any]]:
     """Learned runs grouped by (algorithm, scenario), then the scripted controller on each
     scenario's seeds. A run trained under faults (`episode.failed_*`) is its own group, evaluated
@@ -340,8 +329,8 @@ def _policy_groups(runs: Sequence[str]) -> list[dict[str, Any]]:
     groups: dict[tuple[str, str], dict[str, Any]] = {}
     for run in runs:
         meta, trained = read_run_json(run), read_scenario(run)
-        cfg = _without_faults(trained)
-        label = meta["algorithm"] + (" trained under faults" if _has_faults(trained) else "")
+        cfg = trained.model_copy(update={"episode": trained.episode.without_faults()})  # the nominal world
+        label = meta["algorithm"] + (" trained under faults" if trained.episode.has_faults else "")
         key = (label, cfg.model_dump_json())
         group = groups.setdefault(key, {"label": label, "scenario": cfg, "runs": {}})
         seed = meta["trainer"]["seed"]
