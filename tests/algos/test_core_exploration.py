@@ -9,10 +9,10 @@ from samarl.algos.core.exploration import ActionNoise, powerlaw_noise
 from samarl.algos.core.networks import TanhGaussianPolicy
 from samarl.algos.core.synthetic import SyntheticEnv
 from samarl.algos.registry import make_algorithm
-from samarl.env.spec import EnvSpec
+from samarl.env.spec import EXTRAS, EnvSpec
 
 CPU = torch.device("cpu")
-SPEC = EnvSpec(n_agents=3, obs_dim=4, state_dim=5, act_dim=2, n_scenes=4, episode_limit=6)
+SPEC = EnvSpec(n_agents=3, obs_dim=4, state_dim=5, act_dim=2, n_scenes=4, episode_limit=6, extras=tuple(EXTRAS))
 OFF_POLICY = ("maddpg", "matd3", "masac", "maac", "dsbm", "samarl_offpolicy")
 
 

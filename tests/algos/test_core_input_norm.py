@@ -8,11 +8,11 @@ import torch
 
 from samarl.algos.core.synthetic import SyntheticEnv
 from samarl.algos.registry import make_algorithm
-from samarl.env.spec import EnvSpec
+from samarl.env.spec import EXTRAS, EnvSpec
 
 from stepping import collect
 
-SPEC = EnvSpec(n_agents=3, obs_dim=4, state_dim=5, act_dim=2, n_scenes=4, episode_limit=6)
+SPEC = EnvSpec(n_agents=3, obs_dim=4, state_dim=5, act_dim=2, n_scenes=4, episode_limit=6, extras=tuple(EXTRAS))
 OFF_POLICY = ("maddpg", "matd3", "masac", "maac", "dsbm", "samarl_offpolicy")
 SMALL = {"batch_size": 8, "buffer_size": 200, "hidden": [16], "normalize_inputs": True}
 

@@ -7,9 +7,9 @@ from samarl.algos.core.replay import NStepWindow, ReplayBuffer, transition_field
 from samarl.algos.core.synthetic import SyntheticEnv
 from samarl.algos.registry import make_algorithm
 from samarl.env.config import ConfigError
-from samarl.env.spec import EnvSpec
+from samarl.env.spec import EXTRAS, EnvSpec
 
-SPEC = EnvSpec(n_agents=3, obs_dim=4, state_dim=5, act_dim=2, n_scenes=4, episode_limit=4)
+SPEC = EnvSpec(n_agents=3, obs_dim=4, state_dim=5, act_dim=2, n_scenes=4, episode_limit=4, extras=tuple(EXTRAS))
 SMALL = {"batch_size": 8, "buffer_size": 500, "hidden": [16], "n_step": 3}
 
 
@@ -20,7 +20,7 @@ def _one_step_fields(env, steps, seed=0):
     for _ in range(steps):
         actions = torch.rand(env.num_envs, SPEC.n_agents, SPEC.act_dim, generator=gen) * 2 - 1
         after = env.step(actions)
-        out.append(transition_fields(before, actions, after))
+        out.append(transition_fields(before, actions, after, SPEC.extras))
         before = after
     return out
 
@@ -41,7 +41,7 @@ def test_window_rows_sum_discounted_rewards_and_stop_where_the_episode_ends():
     n, gamma = 3, 0.9
     env = SyntheticEnv(SPEC, num_envs=5, terminate_prob=0.2)
     fields = _one_step_fields(env, 30)
-    window = NStepWindow(n, gamma)
+    window = NStepWindow(n, gamma, SPEC.extras)
     rows = [window.push(f) for f in fields]
     assert all(r is None for r in rows[: n - 1])
     short = 0

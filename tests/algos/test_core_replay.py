@@ -5,9 +5,9 @@ import torch
 
 from samarl.algos.core.replay import ReplayBuffer
 from samarl.algos.core.synthetic import SyntheticEnv
-from samarl.env.spec import EnvSpec
+from samarl.env.spec import EXTRAS, EnvSpec
 
-SPEC = EnvSpec(n_agents=3, obs_dim=4, state_dim=5, act_dim=2, n_scenes=4, episode_limit=3)
+SPEC = EnvSpec(n_agents=3, obs_dim=4, state_dim=5, act_dim=2, n_scenes=4, episode_limit=3, extras=tuple(EXTRAS))
 
 
 def _fill(buffer, env, steps, seed=0):
@@ -25,34 +25,51 @@ def _fill(buffer, env, steps, seed=0):
 
 def test_rows_hold_the_transition_fields_with_their_shapes():
     env = SyntheticEnv(SPEC, num_envs=2)
-    buf = ReplayBuffer(SPEC, capacity=10)
+    buf = ReplayBuffer(SPEC, capacity=10, extras=SPEC.extras)
     ((before, actions, after),) = _fill(buf, env, 1)
     assert len(buf) == 2
     batch = buf.gather(torch.tensor([0, 1]))
+    x = batch.extras
     assert torch.equal(batch.obs, before.obs) and torch.equal(batch.actions, actions)
-    assert torch.equal(batch.reward_scene, after.reward_scene) and torch.equal(batch.scene, before.scene)
-    assert torch.equal(batch.topology, before.topology) and torch.equal(batch.reception, before.reception)
-    shapes = {
-        name: tuple(getattr(batch, name).shape)
-        for name in ("obs", "state", "actions", "reward", "scene", "next_obs", "terminated", "topology", "reception")
-    }
+    assert torch.equal(x["reward_scene"], after.extras["reward_scene"])
+    assert torch.equal(x["scene"], before.extras["scene"])
+    assert torch.equal(x["topology"], before.extras["topology"])
+    assert torch.equal(x["reception"], before.extras["reception"])
+    shapes = {name: tuple(getattr(batch, name).shape) for name in ("obs", "state", "actions", "reward", "next_obs")}
+    shapes.update({name: tuple(value.shape) for name, value in x.items()})
     assert shapes == {
         "obs": (2, 3, 4),
         "state": (2, 5),
         "actions": (2, 3, 2),
         "reward": (2, 3),
-        "scene": (2, 3),
         "next_obs": (2, 3, 4),
-        "terminated": (2,),
+        "reward_scene": (2, 3),
+        "reward_general": (2, 3),
+        "scene": (2, 3),
         "topology": (2, 3, 3),
+        "next_topology": (2, 3, 3),
         "reception": (2, 3),
+        "next_reception": (2, 3),
     }
-    assert batch.scene.dtype == torch.long and batch.topology.dtype == torch.bool
+    assert x["scene"].dtype == torch.long and x["topology"].dtype == torch.bool
+
+
+def test_a_buffer_keeps_only_the_extras_it_is_given():
+    env = SyntheticEnv(SPEC, num_envs=2)
+    bare, some = ReplayBuffer(SPEC, capacity=10), ReplayBuffer(SPEC, capacity=10, extras=("topology",))
+    before = env.reset()
+    actions = torch.zeros(2, 3, 2)
+    after = env.step(actions)
+    bare.add(before, actions, after)
+    some.add(before, actions, after)
+    assert bare.gather(torch.tensor([0])).extras == {}
+    assert set(some.storage) - set(bare.storage) == {"topology", "next_topology"}
+    assert set(some.gather(torch.tensor([0])).extras) == {"topology", "next_topology"}
 
 
 def test_ended_episodes_store_the_final_observation_not_the_reset_one():
     env = SyntheticEnv(SPEC, num_envs=4, terminate_prob=0.3)
-    buf = ReplayBuffer(SPEC, capacity=100)
+    buf = ReplayBuffer(SPEC, capacity=100, extras=SPEC.extras)
     history = _fill(buf, env, 6)
     n_done = 0
     for step, (before, _, after) in enumerate(history):
@@ -62,8 +79,9 @@ def test_ended_episodes_store_the_final_observation_not_the_reset_one():
         assert torch.equal(batch.next_obs[done], after.final_obs[done])
         assert torch.equal(batch.next_obs[~done], after.obs[~done])
         assert torch.equal(batch.next_state[done], after.final_state[done])
-        assert torch.equal(batch.next_topology[done], before.topology[done])
-        assert torch.equal(batch.next_topology[~done], after.topology[~done])
+        next_topology = batch.extras["next_topology"]
+        assert torch.equal(next_topology[done], before.extras["topology"][done])
+        assert torch.equal(next_topology[~done], after.extras["topology"][~done])
         assert torch.equal(batch.terminated, after.terminated) and torch.equal(batch.truncated, after.truncated)
     assert n_done > 0
 
@@ -129,7 +147,7 @@ def test_a_checkpoint_rebuilds_next_fields_from_later_rows_exactly_and_is_smalle
     from samarl.algos.registry import make_algorithm
 
     env = samarl.make_env("4v2-calm", num_envs=4, seed=1, autoreset=True, episode={"max_steps": 9})
-    algo = make_algorithm("matd3", env.spec, {"n_step": n_step, "buffer_size": capacity, "batch_size": 4})
+    algo = make_algorithm("samarl_offpolicy", env.spec, {"n_step": n_step, "buffer_size": capacity, "batch_size": 4})
     gen = torch.Generator().manual_seed(0)
     before = env.reset()
     for _ in range(30):
@@ -144,7 +162,8 @@ def test_a_checkpoint_rebuilds_next_fields_from_later_rows_exactly_and_is_smalle
     kept = state["storage"]["next_obs"].shape[0]
     assert 0 < kept < 0.5 * len(buf)  # only episode ends and the newest rows keep their own next_obs
     assert state["storage"]["scene"].dtype == torch.int8 and state["storage"]["steps"].dtype == torch.int8
-    copy = ReplayBuffer(env.spec, capacity=capacity)
+    assert "next_topology" in buf.storage  # an extra's next_ copy is rebuilt like next_obs
+    copy = ReplayBuffer(env.spec, capacity=capacity, extras=algo.extras)
     copy.load_state_dict(state)
     assert (copy.ptr, copy.size) == (buf.ptr, buf.size)
     for name, t in buf.storage.items():

@@ -5,9 +5,9 @@ import torch
 
 from samarl.algos.core.seeding import seeded_init
 from samarl.algos.registry import ALGORITHMS, make_algorithm
-from samarl.env.spec import EnvSpec
+from samarl.env.spec import EXTRAS, EnvSpec
 
-SPEC = EnvSpec(n_agents=3, obs_dim=40, state_dim=70, act_dim=3, n_scenes=4, episode_limit=5)
+SPEC = EnvSpec(n_agents=3, obs_dim=40, state_dim=70, act_dim=3, n_scenes=4, episode_limit=5, extras=tuple(EXTRAS))
 
 
 def _tensors(value, prefix=""):

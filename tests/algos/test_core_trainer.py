@@ -14,9 +14,9 @@ import torch
 from samarl.algos.core.synthetic import SyntheticEnv
 from samarl.algos.core.trainer import Trainer, TrainerConfig, return_evaluator
 from samarl.algos.registry import make_algorithm
-from samarl.env.spec import EnvSpec
+from samarl.env.spec import EXTRAS, EnvSpec
 
-SPEC = EnvSpec(n_agents=3, obs_dim=5, state_dim=7, act_dim=2, n_scenes=4, episode_limit=6)
+SPEC = EnvSpec(n_agents=3, obs_dim=5, state_dim=7, act_dim=2, n_scenes=4, episode_limit=6, extras=tuple(EXTRAS))
 ALGO = {"batch_size": 16, "buffer_size": 400, "hidden": [16, 16]}
 
 
@@ -94,7 +94,7 @@ def test_episode_return_is_the_sum_over_steps_of_the_mean_over_agents(tmp_path):
     scene = torch.zeros(2, dtype=torch.float64)
     for r in rec.results:
         running += r.reward.double().mean(1)
-        scene += r.reward_scene.double().mean(1)
+        scene += r.extras["reward_scene"].double().mean(1)
         for k in torch.nonzero(r.done).flatten().tolist():
             expected.append((running[k].item(), scene[k].item()))
             running[k] = scene[k] = 0.0

@@ -15,9 +15,9 @@ from samarl.algos.core.synthetic import SyntheticEnv
 from samarl.algos.core.trainer import Trainer, TrainerConfig
 from samarl.algos.maa3c import MAA3C, n_step_returns
 from samarl.algos.registry import algorithm_config, make_algorithm
-from samarl.env.spec import EnvSpec
+from samarl.env.spec import EXTRAS, EnvSpec
 
-SPEC = EnvSpec(n_agents=3, obs_dim=6, state_dim=10, act_dim=2, n_scenes=4, episode_limit=5)
+SPEC = EnvSpec(n_agents=3, obs_dim=6, state_dim=10, act_dim=2, n_scenes=4, episode_limit=5, extras=tuple(EXTRAS))
 SMALL = {"hidden": [32, 32], "n_steps": 5, "num_workers": 2, "steps_per_update": 400}
 FACTORY = functools.partial(SyntheticEnv, SPEC, 2)  # picklable: env_factory(seed=s)
 
@@ -138,8 +138,8 @@ import functools, sys
 from samarl.algos.core.synthetic import SyntheticEnv
 from samarl.algos.maa3c import MAA3C
 from samarl.algos.registry import algorithm_config
-from samarl.env.spec import EnvSpec
-spec = EnvSpec(n_agents=3, obs_dim=6, state_dim=10, act_dim=2, n_scenes=4, episode_limit=5)
+from samarl.env.spec import EXTRAS, EnvSpec
+spec = EnvSpec(n_agents=3, obs_dim=6, state_dim=10, act_dim=2, n_scenes=4, episode_limit=5, extras=tuple(EXTRAS))
 algo = MAA3C(spec, algorithm_config("maa3c", {"hidden": [8], "num_workers": 2}), seed=0,
              env_factory=functools.partial(SyntheticEnv, spec, 2))
 algo.update()  # both workers up and warm

@@ -85,7 +85,7 @@ def test_td_target_is_the_soft_backup_of_the_target_networks_cut_at_termination(
     algo.generator.set_state(gen_state)
     with torch.no_grad():
         a_next, logp_next = algo.policy(algo.actor_target, batch.next_obs)
-        q_next = algo.critic_target(batch.next_obs, a_next, batch.next_topology)
+        q_next = algo.critic_target(batch.next_obs, a_next, batch.extras["next_topology"])
     expected = batch.reward + algo.config.gamma * (~batch.terminated).float()[:, None] * (
         q_next - algo.config.alpha * logp_next
     )

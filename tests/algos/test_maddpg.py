@@ -8,10 +8,10 @@ from samarl.algos.core.synthetic import SyntheticEnv
 from samarl.algos.maddpg import MADDPG
 from samarl.algos.registry import algorithm_config, make_algorithm
 from samarl.env.config import ConfigError
-from samarl.env.spec import EnvSpec
+from samarl.env.spec import EXTRAS, EnvSpec
 from stepping import collect
 
-SPEC = EnvSpec(n_agents=3, obs_dim=6, state_dim=10, act_dim=2, n_scenes=4, episode_limit=5)
+SPEC = EnvSpec(n_agents=3, obs_dim=6, state_dim=10, act_dim=2, n_scenes=4, episode_limit=5, extras=tuple(EXTRAS))
 SMALL = {"batch_size": 32, "buffer_size": 500, "hidden": [32, 32]}
 
 

@@ -83,7 +83,9 @@ def test_steps_and_rewards_match_direct_pettingzoo_stepping_across_episodes():
             obs, rew, _, trunc, _ = ref.step(dict(zip(ref.possible_agents, to_mpe_action(actions[k].numpy()))))
             reward = np.array([rew[a] for a in ref.possible_agents])
             assert np.allclose(result.reward[k].numpy(), reward, atol=1e-5)
-            assert np.allclose((result.reward_scene + result.reward_general)[k].numpy(), reward, atol=1e-5)
+            assert np.allclose(
+                (result.extras["reward_scene"] + result.extras["reward_general"])[k].numpy(), reward, atol=1e-5
+            )
             last = np.stack([obs[a] for a in ref.possible_agents])
             ended = all(trunc.values())
             assert bool(result.truncated[k]) == ended
@@ -103,15 +105,30 @@ def test_reward_split_is_coverage_plus_collisions():
         result = env.step(torch.zeros(3, 3, 2))
     world = env.envs[0].unwrapped.world
     coverage = -sum(min(np.linalg.norm(a.state.p_pos - lm.state.p_pos) for a in world.agents) for lm in world.landmarks)
-    assert np.allclose(result.reward_scene[0].numpy(), 0.5 * coverage, atol=1e-5)  # shared by all agents
-    assert set(np.unique(result.reward_general.numpy() / 0.5)) <= {0.0, -1.0, -2.0}  # -1 per colliding agent
+    assert np.allclose(result.extras["reward_scene"][0].numpy(), 0.5 * coverage, atol=1e-5)  # shared by all agents
+    assert set(np.unique(result.extras["reward_general"].numpy() / 0.5)) <= {0.0, -1.0, -2.0}  # -1 per colliding agent
 
 
-def test_masks_and_scene_labels_are_those_of_a_fully_connected_task():
+def test_the_task_gives_its_reward_parts_and_no_network_or_scene_extras():
     env = make_mpe_env(num_envs=2, seed=0)
-    env.reset()
+    first = env.reset()
     result = env.step(torch.zeros(2, 3, 2))
-    assert result.topology.all() and result.reception.all() and (result.scene == -1).all()
+    assert env.spec.extras == ("reward_scene", "reward_general") and env.spec.n_scenes == 0
+    assert set(first.extras) == set(result.extras) == set(env.spec.extras)
+
+
+def test_an_algorithm_that_needs_an_extra_the_task_lacks_is_refused_by_name():
+    from samarl.algos.core.base import OffPolicyAlgorithm
+    from samarl.algos.registry import algorithm_class, algorithm_config
+
+    env = make_mpe_env(num_envs=1, seed=0)
+
+    class NeedsTopology(algorithm_class("maddpg")):
+        needs_extras = ("topology",)
+
+    assert issubclass(NeedsTopology, OffPolicyAlgorithm)
+    with pytest.raises(ValueError, match="maddpg needs the environment's extras topology.*gives: reward_scene"):
+        NeedsTopology(env.spec, algorithm_config("maddpg"))
 
 
 def test_reset_with_a_seed_is_reproducible_and_different_seeds_differ():

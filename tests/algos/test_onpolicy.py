@@ -17,10 +17,10 @@ from samarl.algos.core.trainer import Trainer, TrainerConfig
 from samarl.algos.mappo import value_input
 from samarl.algos.registry import algorithm_config, make_algorithm
 from samarl.env.config import ConfigError
-from samarl.env.spec import EnvSpec
+from samarl.env.spec import EXTRAS, EnvSpec
 from stepping import collect
 
-SPEC = EnvSpec(n_agents=3, obs_dim=6, state_dim=10, act_dim=2, n_scenes=4, episode_limit=5)
+SPEC = EnvSpec(n_agents=3, obs_dim=6, state_dim=10, act_dim=2, n_scenes=4, episode_limit=5, extras=tuple(EXTRAS))
 SMALL = {"rollout_length": 8, "hidden": [32, 32], "ppo_epochs": 2, "num_minibatches": 2}
 SAMARL_SMALL = {**SMALL, "latent_dim": 16, "encoder_hidden": [16], "critic_hidden": [16], "n_heads": 2}
 SMALL_OF = {"mappo": {**SMALL, "critic_hidden": [32, 32]}, "samarl": SAMARL_SMALL}
@@ -111,8 +111,6 @@ def test_gae_matches_a_hand_computed_example():
             reward=torch.tensor([[[r]]]),
             obs=torch.full((1, 1, 6), v[t]),
             state=torch.zeros(1, 10),
-            topology=torch.ones(1, 1, 1, dtype=torch.bool),
-            scene=torch.zeros(1, 1, dtype=torch.long),
             terminated=no,
             truncated=no,
         )
@@ -122,7 +120,7 @@ def test_gae_matches_a_hand_computed_example():
         {
             "obs": torch.full((1, 1, 6), v[3]),
             "state": torch.zeros(1, 10),
-            "topology": torch.ones(1, 1, 1, dtype=torch.bool),
+            "extras": {},
         },
     )()
     adv, ret, old, _ = algo.advantages_and_returns()
@@ -327,3 +325,33 @@ def test_a_run_resumed_mid_rollout_continues_exactly(tmp_path, name):
     assert torch.equal(full.algo.obs_norm.mean, algo.obs_norm.mean)
     assert torch.equal(full.algo.return_scale.running, algo.return_scale.running)
     assert full.updates == resumed.updates == 7
+
+
+def test_a_rollout_checkpoint_from_before_the_extras_were_named_loads_its_topology():
+    algo, _ = filled("samarl", overrides={**SAMARL_SMALL, "relational": True})  # a full rollout
+    assert algo.rollout.ended, "the synthetic episodes should end inside the rollout"
+    state = algo.rollout.state_dict()
+    # The older form: the final topology in place of the extras dict, `last` with its topology beside obs.
+    old = dict(state)
+    old["ended"] = [(t, ids, o, s, g["topology"]) for t, ids, o, s, g in state["ended"]]
+    old["last"] = {"obs": state["last"]["obs"], "state": state["last"]["state"], **state["last"]["extras"]}
+    expected = algo.advantages_and_returns()
+    algo.rollout.load_state_dict(old, algo.device)
+    got = algo.advantages_and_returns()
+    for a, b in zip(expected[:3], got[:3]):
+        assert torch.equal(a, b)
+
+
+def test_an_ended_episode_bootstraps_with_the_topology_of_its_last_step_not_the_next_episodes():
+    algo = make_algorithm("samarl", SPEC, {**SAMARL_SMALL, "relational": True})
+    env = SyntheticEnv(SPEC, num_envs=4, seed=1, terminate_prob=0.3)
+    before, seen = env.reset(), 0
+    for _ in range(SAMARL_SMALL["rollout_length"]):
+        actions = algo.act(before.obs, before.state, deterministic=False)
+        after = env.step(actions)
+        algo.record(before, actions, after)
+        for _, ids, _, _, extras in algo.rollout.ended[seen:]:
+            assert torch.equal(extras["topology"], before.extras["topology"][ids])
+            seen += 1
+        before = after
+    assert seen > 0

@@ -8,10 +8,10 @@ from samarl.algos.core.synthetic import SyntheticEnv
 from samarl.algos.registry import algorithm_config, make_algorithm
 from samarl.algos.samarl import GENERAL, SAMARL, SCENE, read_paths
 from samarl.env.config import ConfigError
-from samarl.env.spec import EnvSpec
+from samarl.env.spec import EXTRAS, EnvSpec
 from stepping import collect
 
-SPEC = EnvSpec(n_agents=3, obs_dim=6, state_dim=10, act_dim=2, n_scenes=4, episode_limit=5)
+SPEC = EnvSpec(n_agents=3, obs_dim=6, state_dim=10, act_dim=2, n_scenes=4, episode_limit=5, extras=tuple(EXTRAS))
 SMALL = {
     "batch_size": 32,
     "buffer_size": 500,
@@ -165,15 +165,15 @@ def test_td_targets_use_the_target_scene_head_the_twin_minimum_and_stop_at_termi
         a_next, log_prob = algo.target_actions(batch.next_obs)
         z = algo.critic_target.represent(batch.next_obs, batch.next_state)
         scene = algo.critic_target.identify_scene(z).argmax(-1)
-        q = algo.critic_target.values(z, a_next, batch.next_topology)
+        q = algo.critic_target.values(z, a_next, batch.extras["next_topology"])
         bonus = -algo.alpha() * log_prob if rule == "sac" else 0.0  # SAC's entropy term, in both paths
     q_scene = q[SCENE].gather(-1, scene[None, ..., None].expand(2, 32, 3, 1))[..., 0].min(0).values + bonus
     q_general = q[GENERAL, ..., 0].min(0).values + bonus
     live = (~batch.terminated).float()[:, None]
-    assert torch.allclose(y_scene, batch.reward_scene + 0.95 * live * q_scene, atol=1e-6)
-    assert torch.allclose(y_general, batch.reward_general + 0.95 * live * q_general, atol=1e-6)
-    assert torch.allclose(y_scene[:4], batch.reward_scene[:4]) and torch.allclose(
-        y_general[:4], batch.reward_general[:4]
+    assert torch.allclose(y_scene, batch.extras["reward_scene"] + 0.95 * live * q_scene, atol=1e-6)
+    assert torch.allclose(y_general, batch.extras["reward_general"] + 0.95 * live * q_general, atol=1e-6)
+    assert torch.allclose(y_scene[:4], batch.extras["reward_scene"][:4]) and torch.allclose(
+        y_general[:4], batch.extras["reward_general"][:4]
     )
 
 
@@ -275,7 +275,15 @@ def test_without_scene_identification_there_is_no_head_no_auxiliary_loss_and_one
 
 
 def test_a_task_without_scene_labels_runs_without_scene_identification():
-    spec = EnvSpec(n_agents=3, obs_dim=6, state_dim=10, act_dim=2, n_scenes=0, episode_limit=5)
+    spec = EnvSpec(
+        n_agents=3,
+        obs_dim=6,
+        state_dim=10,
+        act_dim=2,
+        n_scenes=0,
+        episode_limit=5,
+        extras=("reward_scene", "reward_general"),
+    )
     algo, _ = filled(spec=spec)
     assert algo.critic.scene_head is None
     metrics = algo.update()
@@ -318,7 +326,7 @@ def test_the_critic_loss_uses_the_stored_topology():
     algo, _ = filled()
     batch = algo.sample()
     loss, _ = algo.critic_loss(batch)
-    batch.topology = ~batch.topology | torch.eye(3, dtype=torch.bool)
+    batch.extras["topology"] = ~batch.extras["topology"] | torch.eye(3, dtype=torch.bool)
     assert loss.item() != algo.critic_loss(batch)[0].item()
 
 

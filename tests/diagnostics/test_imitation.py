@@ -200,10 +200,10 @@ def test_the_critic_probe_counts_a_row_complete_only_with_its_horizon_ahead_or_a
 
 
 def test_the_critic_probes_advantage_form_is_the_value_at_the_policys_action():
-    from samarl.env.spec import EnvSpec
+    from samarl.env.spec import EXTRAS, EnvSpec
 
     probe = _critic_probe()
-    spec = EnvSpec(n_agents=3, obs_dim=4, state_dim=5, act_dim=2, n_scenes=4, episode_limit=10)
+    spec = EnvSpec(n_agents=3, obs_dim=4, state_dim=5, act_dim=2, n_scenes=4, episode_limit=10, extras=tuple(EXTRAS))
     critic = probe.AdvantageCritic(spec, (8,))
     state = torch.randn(6, 5)
     reference = probe.joint_actions(torch.rand(6, 3, 2) * 2 - 1)

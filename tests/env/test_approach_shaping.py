@@ -24,7 +24,7 @@ def test_approach_is_gamma_phi_next_minus_phi_of_the_reported_distances():
     assert torch.allclose(second.info["reward_components"]["approach"], expected, atol=1e-5)
     c = second.info["reward_components"]
     scene = cfg.w_track * c["track"] + cfg.w_vel * c["vel"] + cfg.w_approach * c["approach"]
-    assert torch.allclose(second.reward_scene, scene, atol=1e-6)
+    assert torch.allclose(second.extras["reward_scene"], scene, atol=1e-6)
 
 
 def test_slot_potential_reads_the_distance_to_the_ring_slot_and_zero_weight_turns_it_off():
@@ -34,4 +34,6 @@ def test_slot_potential_reads_the_distance_to_the_ring_slot_and_zero_weight_turn
     assert torch.all(slot >= ring - 1e-4)  # a slot is on the ring
     _, _, off = _two_steps({"reward.w_approach": 0.0})
     _, _, on = _two_steps()
-    assert torch.allclose(off.reward_scene + on.info["reward_components"]["approach"], on.reward_scene, atol=1e-5)
+    assert torch.allclose(
+        off.extras["reward_scene"] + on.info["reward_components"]["approach"], on.extras["reward_scene"], atol=1e-5
+    )

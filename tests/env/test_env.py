@@ -10,6 +10,7 @@ import samarl
 from samarl.env.scripted import ScriptedController
 from samarl.env.state import EnvState, state_layout
 from samarl.execution.flags import ErrorFlag
+from samarl.env.spec import EXTRAS
 
 
 @pytest.fixture(scope="module")
@@ -22,14 +23,18 @@ def test_step_result_shapes(env4):
     B, N, D, S = 3, 4, env4.spec.obs_dim, env4.spec.state_dim
     assert r.obs.shape == (B, N, D) and r.state.shape == (B, S)
     r = env4.step(torch.zeros(B, N, 3))
-    for name in ("reward", "reward_scene", "reward_general", "scene"):
-        assert getattr(r, name).shape == (B, N), name
+    assert r.reward.shape == (B, N)
+    assert (
+        set(r.extras) == set(env4.spec.extras) == {"reward_scene", "reward_general", "scene", "topology", "reception"}
+    )
+    for name, value in r.extras.items():
+        extra = EXTRAS[name]
+        assert value.shape == (B, *extra.sizes(N)) and value.dtype == extra.dtype, name
     assert r.terminated.shape == r.truncated.shape == (B,)
-    assert r.topology.shape == (B, N, N) and r.reception.shape == (B, N)
     assert set(r.info["reward_components"]) == {"track", "form", "smooth", "vel", "safety", "approach"}
     assert r.info["error_flags"].dtype == torch.int32
     assert torch.isfinite(r.obs).all() and torch.isfinite(r.state).all()
-    assert torch.allclose(r.reward, r.reward_scene + r.reward_general)
+    assert torch.allclose(r.reward, r.extras["reward_scene"] + r.extras["reward_general"])
 
 
 def test_episode_truncates_at_max_steps_and_reports_metrics():

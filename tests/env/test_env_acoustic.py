@@ -110,8 +110,8 @@ def test_topology_and_reception_are_what_arrived():
     receptions, links = [], []
     while not r.truncated.all():
         r = env.step(policy(r.obs))
-        receptions.append(r.reception.clone())
-        links.append(r.topology.clone())
+        receptions.append(r.extras["reception"].clone())
+        links.append(r.extras["topology"].clone())
     reception, topology = torch.stack(receptions), torch.stack(links)  # [T, B, N], [T, B, N, N]
     followers = r.info["roles"] == 0
     per_cycle = env.network.cycle / env.dt

@@ -87,24 +87,26 @@ class SwitchingAttentionCritic(AttentionCritic):
         self.switch = nn.Linear(3 * config.embed_dim, 1)  # s_i = sigmoid(w_s . [e_i, x_local, x_global] + b_s)
 
     def views(
-        self, own: torch.Tensor, others: torch.Tensor | None, topology: torch.Tensor
+        self, own: torch.Tensor, others: torch.Tensor | None, topology: torch.Tensor | None
     ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
         """(x^local, x^global [B, N, D], s [B, N, 1]). Both views are one attention call over a
-        doubled batch: the first half masked by the topology, the second by nobody."""
-        b = own.shape[0]
-        masks = torch.cat([topology, torch.ones_like(topology)])  # [2B, N, N]
+        doubled batch: the first half masked by the topology, the second by nobody. Without a
+        topology (a task without a network) both views are the all-agent one."""
+        b, n = own.shape[0], own.shape[1]
+        everyone = torch.ones((b, n, n), dtype=torch.bool, device=own.device)
+        masks = torch.cat([everyone if topology is None else topology, everyone])  # [2B, N, N]
         both = super().message(torch.cat([own, own]), None if others is None else torch.cat([others, others]), masks)
         local, overall = both[:b], both[b:]
         s = torch.sigmoid(self.switch(torch.cat([own, local, overall], dim=-1)))
         return local, overall, s
 
-    def message(self, own: torch.Tensor, others: torch.Tensor | None, topology: torch.Tensor) -> torch.Tensor:
+    def message(self, own: torch.Tensor, others: torch.Tensor | None, topology: torch.Tensor | None) -> torch.Tensor:
         """x_i = s_i x_i^global + (1 - s_i) x_i^local: [B, N, D]."""
         local, overall, s = self.views(own, others, topology)
         return s * overall + (1.0 - s) * local
 
     @torch.no_grad()
-    def switch_weights(self, obs: torch.Tensor, actions: torch.Tensor, topology: torch.Tensor) -> torch.Tensor:
+    def switch_weights(self, obs: torch.Tensor, actions: torch.Tensor, topology: torch.Tensor | None) -> torch.Tensor:
         """s_i [B, N]: how much of agent i's message comes from the global view."""
         return self.views(self.encode(obs, actions), None, topology)[2].squeeze(-1)
 

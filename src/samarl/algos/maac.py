@@ -96,16 +96,16 @@ class AttentionCritic(nn.Module):
         """e_i = g(o_i, a_i, e_i): [B, N, O], [B, N, A] -> [B, N, D]."""
         return self.encoder(append_agent_id(torch.cat([obs, actions], dim=-1)))
 
-    def message(self, own: torch.Tensor, others: torch.Tensor | None, topology: torch.Tensor) -> torch.Tensor:
+    def message(self, own: torch.Tensor, others: torch.Tensor | None, topology: torch.Tensor | None) -> torch.Tensor:
         """x_i = sum_{j != i, i hears j} alpha_ij W_v e_j: queries from `own` [B, N, D], keys and
-        values from `others` (default `own`). Returns [B, N, D]."""
+        values from `others` (default `own`); every j without a topology. Returns [B, N, D]."""
         return self.attention(own[None], topology, context=None if others is None else others[None])[0]
 
     def forward(
         self,
         obs: torch.Tensor,
         actions: torch.Tensor,
-        topology: torch.Tensor,
+        topology: torch.Tensor | None,
         others_actions: torch.Tensor | None = None,
     ) -> torch.Tensor:
         """Q_i(o, a) [B, N]. With `others_actions`, agent i's own term uses `actions` and the
@@ -123,6 +123,7 @@ class MAAC(OffPolicyAlgorithm):
     name: ClassVar[str] = "maac"
     config_class: ClassVar[type[MAACConfig]] = MAACConfig
     checkpointed = ("actor", "critic", "actor_target", "critic_target", "actor_optim", "critic_optim")
+    reads_extras: ClassVar[tuple[str, ...]] = ("topology",)  # without it, every agent hears every agent
     config: MAACConfig
 
     def __init__(self, spec: EnvSpec, config: MAACConfig, *, device: torch.device | str = "cpu", seed: int = 0) -> None:
@@ -164,12 +165,12 @@ class MAAC(OffPolicyAlgorithm):
         """y_i = r_i + gamma (1 - terminated) [ Q'_i(o', a') - alpha log pi'(a'_i | o'_i) ],
         a'_j ~ pi'(. | o'_j), target critic and target policy (Iqbal & Sha 2019, §3.3). [B, N]"""
         next_actions, next_log_prob = self.policy(self.actor_target, batch.next_obs)  # [B, N, A], [B, N]
-        q_next = self.critic_target(batch.next_obs, next_actions, batch.next_topology)  # [B, N]
+        q_next = self.critic_target(batch.next_obs, next_actions, batch.extras.get("next_topology"))  # [B, N]
         return batch.reward + self.bootstrap_discount(batch) * (q_next - self.config.alpha * next_log_prob)
 
     def td_errors(self, batch: TransitionBatch) -> tuple[torch.Tensor, torch.Tensor]:
         """delta_i = Q_i(o, a) - y_i on the buffer's actions. Returns (delta [B, N], Q [B, N])."""
-        q = self.critic(batch.obs, batch.actions, batch.topology)  # [B, N]
+        q = self.critic(batch.obs, batch.actions, batch.extras.get("topology"))  # [B, N]
         return q - self.td_target(batch), q
 
     def critic_loss(self, batch: TransitionBatch) -> tuple[torch.Tensor, torch.Tensor]:
@@ -185,7 +186,7 @@ class MAAC(OffPolicyAlgorithm):
         the module docstring). Returns (loss, log pi(a~_i | o_i) [B, N])."""
         actions, log_prob = self.policy(self.actor, batch.obs)  # [B, N, A], [B, N]
         with frozen(self.critic):
-            q = self.critic(batch.obs, actions, batch.topology, others_actions=actions.detach())  # [B, N]
+            q = self.critic(batch.obs, actions, batch.extras.get("topology"), others_actions=actions.detach())  # [B, N]
         return (self.config.alpha * log_prob - q).mean(), log_prob
 
     # ------------------------------------------------------------------------ update

@@ -190,9 +190,9 @@ class DualPathCritic(nn.Module):
         """Step 2, the logits of the scene weights: z [B, N, Z] -> [B, N, K] (None without the head)."""
         return None if self.scene_head is None else self.scene_head(z)
 
-    def values(self, z: torch.Tensor, actions: torch.Tensor, topology: torch.Tensor) -> torch.Tensor:
+    def values(self, z: torch.Tensor, actions: torch.Tensor, topology: torch.Tensor | None) -> torch.Tensor:
         """Step 3, every head of every member: z [B, N, Z], actions [B, N, A], topology [B, N, N]
-        (i hears j) -> Q [4, B, N, K]. Without `relational` each agent attends to itself only."""
+        (i hears j; None: every agent) -> Q [4, B, N, K]. Without `relational` each agent attends to itself only."""
         u = self.act(self.embed.forward_shared(torch.cat([z, actions], dim=-1)))  # [4, B, N, D]
         if not self.relational:
             n = z.shape[1]
@@ -215,6 +215,8 @@ def read_paths(q: torch.Tensor, scene: torch.Tensor) -> tuple[torch.Tensor, torc
 class SAMARL(OffPolicyAlgorithm):
     name: ClassVar[str] = "samarl_offpolicy"
     config_class: ClassVar[type[SAMARLConfig]] = SAMARLConfig
+    needs_extras: ClassVar[tuple[str, ...]] = ("reward_scene", "reward_general")
+    reads_extras: ClassVar[tuple[str, ...]] = ("scene", "topology")
     config: SAMARLConfig
 
     def __init__(
@@ -322,11 +324,11 @@ class SAMARL(OffPolicyAlgorithm):
 
     # ------------------------------------------------------------------------ losses (paper order)
 
-    def scene_identification_loss(self, logits: torch.Tensor | None, labels: torch.Tensor) -> torch.Tensor:
+    def scene_identification_loss(self, logits: torch.Tensor | None, labels: torch.Tensor | None) -> torch.Tensor:
         """Step 2's auxiliary loss: scene_loss_weight * CE(softmax(head(z_i)), label_i), averaged over
-        the agents that carry a label (labels >= 0). logits [B, N, K], labels [B, N]."""
-        labelled = labels >= 0
-        if logits is None or not bool(labelled.any()):
+        the agents that carry a label (labels >= 0). logits [B, N, K], labels [B, N] (None: a task
+        without scene labels)."""
+        if logits is None or labels is None or not bool((labelled := labels >= 0).any()):
             return torch.zeros((), device=self.device)
         return self.config.scene_loss_weight * F.cross_entropy(logits[labelled], labels[labelled])
 
@@ -353,14 +355,14 @@ class SAMARL(OffPolicyAlgorithm):
         z_next = self.critic_target.represent(batch.next_obs, batch.next_state)
         scene_next = self.scene_weights(self.critic_target, z_next).argmax(dim=-1)  # [B, N]
         q_scene, q_general = read_paths(
-            self.critic_target.values(z_next, next_actions, batch.next_topology), scene_next
+            self.critic_target.values(z_next, next_actions, batch.extras.get("next_topology")), scene_next
         )
         v_scene, v_general = q_scene.min(dim=0).values, q_general.min(dim=0).values  # [B, N]
         if self.sac:
             entropy_bonus = -self.alpha() * next_log_prob
             v_scene, v_general = v_scene + entropy_bonus, v_general + entropy_bonus
         discount = self.bootstrap_discount(batch)  # [B, 1]
-        return batch.reward_scene + discount * v_scene, batch.reward_general + discount * v_general
+        return batch.extras["reward_scene"] + discount * v_scene, batch.extras["reward_general"] + discount * v_general
 
     def critic_loss(self, batch: TransitionBatch) -> tuple[torch.Tensor, dict[str, float]]:
         """Steps 1-3 trained together:
@@ -372,20 +374,23 @@ class SAMARL(OffPolicyAlgorithm):
         z = self.critic.represent(batch.obs, batch.state)  # [B, N, Z]
         logits = self.critic.identify_scene(z)
         scene = self.scene_weights(self.critic, z).argmax(dim=-1).detach()  # [B, N]
-        q_scene, q_general = read_paths(self.critic.values(z, batch.actions, batch.topology), scene)  # [2, B, N] each
+        q_scene, q_general = read_paths(
+            self.critic.values(z, batch.actions, batch.extras.get("topology")), scene
+        )  # [2, B, N] each
         td_loss = ((q_scene - y_scene) ** 2).mean(dim=(1, 2)).sum() + ((q_general - y_general) ** 2).mean(
             dim=(1, 2)
         ).sum()
-        scene_loss = self.scene_identification_loss(logits, batch.scene)
+        labels = batch.extras.get("scene")
+        scene_loss = self.scene_identification_loss(logits, labels)
         metrics = {
             "critic_td_loss": td_loss.item(),
             "scene_loss": scene_loss.item(),
             "q_scene_mean": q_scene.mean().item(),
             "q_general_mean": q_general.mean().item(),
         }
-        labelled = batch.scene >= 0
-        if self.identify and bool(labelled.any()):
-            metrics["scene_accuracy"] = (scene[labelled] == batch.scene[labelled]).float().mean().item()
+        labelled = labels >= 0 if labels is not None else None
+        if self.identify and labelled is not None and bool(labelled.any()):
+            metrics["scene_accuracy"] = (scene[labelled] == labels[labelled]).float().mean().item()
         return td_loss + scene_loss, metrics
 
     def actor_loss(self, batch: TransitionBatch) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor | None]:
@@ -403,7 +408,7 @@ class SAMARL(OffPolicyAlgorithm):
         w = self.fusion_weight(weights)  # [B, N]
         actions, log_prob = self.policy(self.actor, batch.obs)
         with frozen(self.critic):
-            q_scene, q_general = read_paths(self.critic.values(z, actions, batch.topology), scene)
+            q_scene, q_general = read_paths(self.critic.values(z, actions, batch.extras.get("topology")), scene)
         if self.sac:
             q_scene, q_general = q_scene.min(dim=0).values, q_general.min(dim=0).values
         else:

@@ -113,6 +113,8 @@ class SAMARLPPO(OnPolicyAlgorithm):
     name: ClassVar[str] = "samarl"
     config_class: ClassVar[type[SAMARLPPOConfig]] = SAMARLPPOConfig
     channels: ClassVar[tuple[str, ...]] = ("scene", "general")
+    needs_extras: ClassVar[tuple[str, ...]] = ("reward_scene", "reward_general")
+    reads_extras: ClassVar[tuple[str, ...]] = ("scene", "topology")
     checkpointed = OnPolicyAlgorithm.checkpointed
     config: SAMARLPPOConfig
 
@@ -128,7 +130,7 @@ class SAMARLPPO(OnPolicyAlgorithm):
         self.build_optimizers()
 
     def channel_rewards(self, after: StepResult) -> torch.Tensor:
-        return torch.stack([after.reward_scene, after.reward_general], dim=-1)
+        return torch.stack([after.extras["reward_scene"], after.extras["reward_general"]], dim=-1)
 
     def critic_forward(self, x, topology):
         z = self.critic.represent(x, topology if self.config.relational else None)
@@ -156,8 +158,8 @@ class SAMARLPPO(OnPolicyAlgorithm):
         loss = self.value_error(values, batch["old_value"], batch["target"])
         stats: dict[str, torch.Tensor] = {}
         logits = extras.get("scene_logits")
-        if logits is not None and self.config.scene_loss_weight > 0:
-            labels = batch["scene"]
+        labels = batch.get("scene")
+        if logits is not None and labels is not None and self.config.scene_loss_weight > 0:
             labelled = labels >= 0
             ce = F.cross_entropy(logits[labelled], labels[labelled]) if bool(labelled.any()) else loss.new_zeros(())
             loss = loss + self.config.scene_loss_weight * ce

@@ -15,11 +15,12 @@ Conventions (docs/algorithms-core.md):
   `state()` returns (tested), built from the observations instead of recomputing them.
 - **Reward split**: mpe2 gives agent i  r_i = (1 - rho) r_global + rho r_local,i  with
   rho = local_ratio, r_global = -sum_landmarks min_agents distance (coverage) and
-  r_local,i = -(number of agents colliding with i). `reward_scene` = (1 - rho) r_global (the
-  shared task term), `reward_general` = rho r_local,i (the safety term), computed from the world
-  with mpe2's formulas, vectorised; their sum equals mpe2's reward (tested).
-- `scene` = -1 (no scenes), `topology` and `reception` all True (full communication),
-  `terminated` always False, `truncated` after `max_cycles` steps; ended episodes reset
+  r_local,i = -(number of agents colliding with i). The extras `reward_scene` = (1 - rho) r_global
+  (the shared task term) and `reward_general` = rho r_local,i (the safety term), computed from the
+  world with mpe2's formulas, vectorised; their sum equals mpe2's reward (tested).
+- **Extras**: those two only. The task has no scenes (n_scenes = 0) and no network: no `scene`,
+  `topology` or `reception`, so an algorithm that reads the topology attends over every agent.
+- `terminated` always False, `truncated` after `max_cycles` steps; ended episodes reset
   automatically (`final_obs` / `final_state` hold their last observation and state).
 - **Seeds**: copy k is first reset with a seed drawn from numpy's SeedSequence([seed, k]), then
   continues its own generator across episodes; `reset(seed)` reseeds every copy that way.
@@ -96,6 +97,7 @@ class MPEBatchedEnv:
             act_dim=2,
             n_scenes=0,
             episode_limit=max_cycles,
+            extras=("reward_scene", "reward_general"),
         )
         self._needs_seed = True
         self._obs = np.zeros((num_envs, n_agents, obs_dim), dtype=np.float32)  # [B, N, O]
@@ -135,22 +137,18 @@ class MPEBatchedEnv:
         truncated: np.ndarray,
         final_obs: np.ndarray | None,
     ) -> StepResult:
-        b, n = self.num_envs, self.spec.n_agents
+        b = self.num_envs
         as_state = lambda o: self._tensor(o.reshape(b, -1))  # noqa: E731 - state = concatenated obs
         scene_r, general_r = self._tensor(reward_scene), self._tensor(reward_general)
         return StepResult(
             obs=self._tensor(obs),
             state=as_state(obs),
             reward=scene_r + general_r,
-            reward_scene=scene_r,
-            reward_general=general_r,
-            scene=torch.full((b, n), -1, dtype=torch.long, device=self.device),
             terminated=torch.zeros(b, dtype=torch.bool, device=self.device),
             truncated=self._tensor(truncated, torch.bool),
-            topology=torch.ones((b, n, n), dtype=torch.bool, device=self.device),
-            reception=torch.ones((b, n), dtype=torch.bool, device=self.device),
             final_obs=None if final_obs is None else self._tensor(final_obs),
             final_state=None if final_obs is None else as_state(final_obs),
+            extras={"reward_scene": scene_r, "reward_general": general_r},
         )
 
     def reset(self, seed: int | None = None) -> StepResult:

@@ -54,7 +54,7 @@ class TrackingParallelEnv(ParallelEnv):
         result = self._env.reset(seed=seed)
         self.agents = list(self.possible_agents)
         self._state = result.state[0].cpu().numpy().astype(np.float32)
-        scene = result.scene[0].cpu().numpy()
+        scene = result.extras["scene"][0].cpu().numpy()
         infos = {a: {"scene": int(scene[i])} for i, a in enumerate(self.agents)}
         return self._split(result.obs), infos
 
@@ -80,7 +80,7 @@ class TrackingParallelEnv(ParallelEnv):
         rewards = {a: float(rew[i]) for i, a in enumerate(self.possible_agents)}
         term = bool(result.terminated[0])
         trunc = bool(result.truncated[0])
-        scene = result.scene[0].cpu().numpy()
+        scene = result.extras["scene"][0].cpu().numpy()
         flags = result.info["error_flags"][0].cpu().numpy()
         infos = {a: {"scene": int(scene[i]), "error_flags": int(flags[i])} for i, a in enumerate(self.possible_agents)}
         terminations = {a: term for a in self.possible_agents}

@@ -375,6 +375,8 @@ class ShardedEnv:
             values = [getattr(p, f.name) for p in parts]
             if f.name == "info":
                 fields["info"] = _merge_info(values, self.starts)
+            elif f.name == "extras":
+                fields["extras"] = {name: torch.cat([v[name] for v in values]) for name in values[0]}
             elif f.name in ("final_obs", "final_state"):
                 # Only rows that are done are read; a shard with no episode ended lends its current ones.
                 base = "obs" if f.name == "final_obs" else "state"

@@ -31,7 +31,7 @@ from samarl.env.metrics import MetricTracker
 from samarl.env.reward import COMPONENTS, Reward
 from samarl.env.scenario import TrackingScenario
 from samarl.env.scenes import N_SCENES
-from samarl.env.spec import EnvSpec, StepResult, as_actions, batch_size, usable_device
+from samarl.env.spec import EXTRAS, EnvSpec, StepResult, as_actions, batch_size, usable_device
 from samarl.env.state import EnvState, from_flat
 from samarl.env.tasking import head_view
 from samarl.execution.flags import ErrorFlag, raise_flag
@@ -104,6 +104,7 @@ class TrackingEnv:
             act_dim=ACTION_DIM,
             n_scenes=N_SCENES,
             episode_limit=self.max_steps,
+            extras=tuple(EXTRAS),  # reward_scene, reward_general, scene, topology, reception
         )
         self.metrics = MetricTracker(
             num_envs,
@@ -375,8 +376,8 @@ class TrackingEnv:
             fresh = self._observe(torch.zeros_like(result.reward), first=True)
             result.obs[ids] = fresh.obs[ids]
             result.state[ids] = fresh.state[ids]
-            result.topology[ids] = fresh.topology[ids]
-            result.reception[ids] = fresh.reception[ids]
+            for name in ("topology", "reception"):
+                result.extras[name][ids] = fresh.extras[name][ids]
         return result
 
     # ------------------------------------------------------------------ perception + network
@@ -531,12 +532,14 @@ class TrackingEnv:
             obs=obs,
             state=state,
             reward=reward_total,
-            reward_scene=reward.scene if reward is not None else zeros,
-            reward_general=reward.general if reward is not None else zeros.clone(),
-            scene=scene,
             terminated=terminated if terminated is not None else zeros_b,
             truncated=truncated if truncated is not None else zeros_b.clone(),
-            topology=net.topology,
-            reception=net.reception,
+            extras={
+                "reward_scene": reward.scene if reward is not None else zeros,
+                "reward_general": reward.general if reward is not None else zeros.clone(),
+                "scene": scene,
+                "topology": net.topology,
+                "reception": net.reception,
+            },
             info=info,
         )

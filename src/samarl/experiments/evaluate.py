@@ -63,8 +63,8 @@ class _Recorder:
         f["assignment"].append(env.worlds.assignment.cpu().numpy())
         f["alive"].append(env.worlds.alive.cpu().numpy())
         f["ring_points"].append(env.ring_points().cpu().numpy())
-        f["scene"].append(result.scene.cpu().numpy())
-        f["topology"].append(result.topology.cpu().numpy())
+        f["scene"].append(result.extras["scene"].cpu().numpy())
+        f["topology"].append(result.extras["topology"].cpu().numpy())
         f["reward"].append(result.reward.cpu().numpy())
         f["roles"].append(result.info["roles"].cpu().numpy())
 

@@ -27,7 +27,7 @@ from samarl.algos.core.algorithm import Algorithm
 from samarl.algos.core.trainer import CHECKPOINT_FORMAT
 from samarl.algos.registry import make_algorithm
 from samarl.env.config import ScenarioConfig, load_config
-from samarl.env.spec import EnvSpec
+from samarl.env.spec import EXTRAS, EnvSpec
 
 # The files' names and the readers and writers, re-exported: every command reaches them here.
 from samarl.experiments.files import (
@@ -103,6 +103,16 @@ def _last_eval(run_dir: Path) -> dict[str, Any] | None:
     return records[-1] if records else None
 
 
+def run_spec(meta: dict[str, Any]) -> EnvSpec:
+    """The environment spec a run trained on, from its run.json. A run written before the extras
+    were named has none listed: every environment then gave all of them, the scene labels only
+    where the task had scenes."""
+    fields = dict(meta["env_spec"])
+    if "extras" not in fields:
+        fields["extras"] = tuple(name for name in EXTRAS if name != "scene" or fields["n_scenes"] > 0)
+    return EnvSpec(**fields)
+
+
 def load_policy(run_dir: str | os.PathLike, device: torch.device | str = "cpu") -> tuple[Algorithm, int]:
     """The trained algorithm of a run, ready to `act`, and the env steps of its checkpoint.
 
@@ -128,7 +138,7 @@ def load_policy(run_dir: str | os.PathLike, device: torch.device | str = "cpu") 
                 else "train the run again with this version"
             )
         )
-    spec = EnvSpec(**meta["env_spec"])
+    spec = run_spec(meta)
     algo = make_algorithm(
         meta["algorithm"], spec, meta["algorithm_config"], device=device, seed=int(meta["trainer"]["seed"])
     )

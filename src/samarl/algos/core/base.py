@@ -30,13 +30,17 @@ from samarl.algos.core.normalization import RunningMeanStd
 from samarl.algos.core.replay import NStepWindow, ReplayBuffer, TransitionBatch, transition_fields
 from samarl.algos.core.seeding import derive_seed, make_generator
 from samarl.configbase import StrictModel
-from samarl.env.spec import EnvSpec, StepResult, usable_device
+from samarl.env.spec import EnvSpec, StepResult, extras_for, usable_device
 
 
 class AlgorithmBase:
     name: ClassVar[str]
     config_class: ClassVar[type[StrictModel]]
     checkpointed: ClassVar[tuple[str, ...]] = ()
+    needs_extras: ClassVar[tuple[str, ...]] = ()
+    """The environment's extras (`samarl.env.spec.EXTRAS`) this algorithm cannot learn without."""
+    reads_extras: ClassVar[tuple[str, ...]] = ()
+    """Extras it uses where the environment gives them (the topology: full communication without)."""
     default_num_envs: ClassVar[int] = 16
     """Worlds a training run steps together when it is not told: the count its defaults were chosen
     at (the off-policy algorithms' tuning, docs/tuning.md; the on-policy core's, docs/learning.md)."""
@@ -45,6 +49,7 @@ class AlgorithmBase:
         self, spec: EnvSpec, config: StrictModel, *, device: torch.device | str = "cpu", seed: int = 0
     ) -> None:
         self.spec, self.config, self.device, self.seed = spec, config, usable_device(device), seed
+        self.extras = extras_for(spec, self.needs_extras, self.reads_extras, self.name)  # the extras it keeps
         # Exploration noise and minibatch draws; network initialisation uses `init_seed`.
         self.generator = make_generator(derive_seed(seed, 1), self.device)
         self.init_seed = derive_seed(seed, 0)
@@ -81,8 +86,8 @@ class OffPolicyAlgorithm(AlgorithmBase):
         self, spec: EnvSpec, config: OffPolicyConfig, *, device: torch.device | str = "cpu", seed: int = 0
     ) -> None:
         super().__init__(spec, config, device=device, seed=seed)
-        self.buffer = ReplayBuffer(spec, config.buffer_size, self.device)
-        self.window = NStepWindow(config.n_step, config.gamma) if config.n_step > 1 else None
+        self.buffer = ReplayBuffer(spec, config.buffer_size, self.device, self.extras)
+        self.window = NStepWindow(config.n_step, config.gamma, self.extras) if config.n_step > 1 else None
         self.input_norm = (
             nn.ModuleDict({"obs": RunningMeanStd(spec.obs_dim), "state": RunningMeanStd(spec.state_dim)}).to(
                 self.device
@@ -124,7 +129,7 @@ class OffPolicyAlgorithm(AlgorithmBase):
         if self.window is None:
             self.buffer.add(before, actions, after)
             return
-        fields = self.window.push(transition_fields(before, actions, after))
+        fields = self.window.push(transition_fields(before, actions, after, self.extras))
         if fields is not None:
             self.buffer.add_fields(fields)
 

@@ -52,7 +52,7 @@ from samarl.algos.core.networks import MLP, Activation
 from samarl.algos.core.normalization import RunningMeanStd, ValueNorm
 from samarl.algos.core.returns import gae
 from samarl.configbase import StrictModel
-from samarl.env.spec import EnvSpec, StepResult
+from samarl.env.spec import EXTRAS, EnvSpec, StepResult
 
 
 class OnPolicyConfig(StrictModel):
@@ -183,9 +183,9 @@ class Rollout:
         self.length = length
         self.t = 0
         self.data: dict[str, torch.Tensor] = {}
-        # (t, world ids, final obs, final state, final topology) of the episodes that ended in the rollout.
-        self.ended: list[tuple[int, torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]] = []
-        self.last: Any = None  # the StepResult after the last stored step (its obs, state, topology)
+        # (t, world ids, final obs, final state, state extras) of the episodes that ended in the rollout.
+        self.ended: list[tuple[int, torch.Tensor, torch.Tensor, torch.Tensor, dict[str, torch.Tensor]]] = []
+        self.last: Any = None  # the StepResult after the last stored step (its obs, state, extras)
 
     @property
     def full(self) -> bool:
@@ -214,8 +214,10 @@ class Rollout:
         return {
             "t": self.t,
             "data": {k: v[: self.t].cpu() for k, v in self.data.items()},
-            "ended": [(t, ids.cpu(), o.cpu(), s.cpu(), g.cpu()) for t, ids, o, s, g in self.ended],
-            "last": None if last is None else {k: getattr(last, k).cpu() for k in ("obs", "state", "topology")},
+            "ended": [(t, ids.cpu(), o.cpu(), s.cpu(), _to(g, "cpu")) for t, ids, o, s, g in self.ended],
+            "last": None
+            if last is None
+            else {"obs": last.obs.cpu(), "state": last.state.cpu(), "extras": _to(last.extras, "cpu")},
         }
 
     def load_state_dict(self, state: dict[str, Any], device: torch.device) -> None:
@@ -225,12 +227,24 @@ class Rollout:
             self.data[name] = torch.empty((self.length, *value.shape[1:]), dtype=value.dtype, device=device)
             self.data[name][: state["t"]] = value.to(device)
         self.t = state["t"]
+        # A checkpoint written before the extras were named held the topology alone, in their place.
         self.ended = [
-            (t, ids.to(device), o.to(device), s.to(device), g.to(device)) for t, ids, o, s, g in state["ended"]
+            (t, ids.to(device), o.to(device), s.to(device), _to(g if isinstance(g, dict) else {"topology": g}, device))
+            for t, ids, o, s, g in state["ended"]
         ]
         last = state.get("last")
         # What the bootstrap reads of the state after the last stored step (a StepResult while collecting).
-        self.last = None if last is None else types.SimpleNamespace(**{k: v.to(device) for k, v in last.items()})
+        if last is None:
+            self.last = None
+        else:
+            extras = last.get("extras", {k: v for k, v in last.items() if k not in ("obs", "state")})
+            self.last = types.SimpleNamespace(
+                obs=last["obs"].to(device), state=last["state"].to(device), extras=_to(extras, device)
+            )
+
+
+def _to(tensors: dict[str, torch.Tensor], device: torch.device | str) -> dict[str, torch.Tensor]:
+    return {k: v.to(device) for k, v in tensors.items()}
 
 
 # ---------------------------------------------------------------------------- the algorithm
@@ -267,6 +281,7 @@ class OnPolicyAlgorithm(AlgorithmBase, abc.ABC):
         self.return_scale = ReturnScale(1, n, len(self.channels), config.gamma).to(self.device)
         self.value_norm = ValueNorm(len(self.channels)).to(self.device)
         self.rollout = Rollout(config.rollout_length)
+        self.state_extras = tuple(name for name in self.extras if EXTRAS[name].kind == "state")  # stored per step
         self._behaviour: tuple[torch.Tensor, torch.Tensor, torch.Tensor] | None = None  # actor input, u, log pi(u)
         self.progress = 0.0
 
@@ -384,8 +399,7 @@ class OnPolicyAlgorithm(AlgorithmBase, abc.ABC):
             reward=reward,
             obs=before.obs.to(self.device),
             state=before.state.to(self.device),
-            topology=before.topology.to(self.device),
-            scene=before.scene.to(self.device),
+            **{name: before.extras[name].to(self.device) for name in self.state_extras},
             terminated=after.terminated.to(self.device),
             truncated=after.truncated.to(self.device),
         )
@@ -393,13 +407,15 @@ class OnPolicyAlgorithm(AlgorithmBase, abc.ABC):
             ids = torch.nonzero(done).squeeze(-1)
             final_obs = after.final_obs if after.final_obs is not None else after.obs
             final_state = after.final_state if after.final_state is not None else after.state
+            # The extras at the final state: the environment has reset, so after's belong to the
+            # next episode; the step before's are the closest (the replay buffer's choice too).
             self.rollout.ended.append(
                 (
                     self.rollout.t - 1,
                     ids,
                     final_obs[ids].to(self.device),
                     final_state[ids].to(self.device),
-                    after.topology[ids].to(self.device),
+                    {name: before.extras[name][ids].to(self.device) for name in self.state_extras},
                 )
             )
         self.rollout.last = after
@@ -431,11 +447,13 @@ class OnPolicyAlgorithm(AlgorithmBase, abc.ABC):
         last = self.rollout.last
         obs = torch.cat([d["obs"], last.obs.to(self.device)[None]])  # [T + 1, B, N, O]
         state = torch.cat([d["state"], last.state.to(self.device)[None]])
-        topology = torch.cat([d["topology"], last.topology.to(self.device)[None]])
+        topology = (
+            torch.cat([d["topology"], last.extras["topology"].to(self.device)[None]]) if "topology" in d else None
+        )
         values, extras = self.critic_values(*self.critic_state(obs, state), topology)  # [T + 1, B, N, C]
         next_values = values[1:].clone()
-        for t, ids, final_obs, final_state, final_topology in self.rollout.ended:
-            v, _ = self.critic_values(*self.critic_state(final_obs, final_state), final_topology)
+        for t, ids, final_obs, final_state, final_extras in self.rollout.ended:
+            v, _ = self.critic_values(*self.critic_state(final_obs, final_state), final_extras.get("topology"))
             next_values[t, ids] = v
         advantages, returns = gae(
             d["reward"],
@@ -468,12 +486,13 @@ class OnPolicyAlgorithm(AlgorithmBase, abc.ABC):
             "advantage": adv,
             "target": targets.reshape(-1, C),
             "old_value": old_values.reshape(-1, C),
-            "scene": d["scene"].flatten(),
         }
+        if "scene" in d:
+            flat["scene"] = d["scene"].flatten()
         # The critic reads whole worlds (its relational form attends over the agents of one world),
         # so its minibatches are sets of (t, b) with all N agents.
         critic_x = self.critic_input(*self.critic_state(d["obs"].flatten(0, 1), d["state"].flatten(0, 1)))  # once
-        topology = d["topology"].flatten(0, 1)
+        topology = d["topology"].flatten(0, 1) if "topology" in d else None
         worlds = T * B
         sums: dict[str, float] = {}
         count = 0
@@ -491,8 +510,8 @@ class OnPolicyAlgorithm(AlgorithmBase, abc.ABC):
                     c.entropy_coef,
                 )
                 actor_grad = optimizer_step(self.actor_optim, actor_loss, self.actor.parameters(), c.max_grad_norm)
-                values, batch_extras = self.critic_forward(critic_x[rows], topology[rows])
-                batch = {k: flat[k][idx] for k in ("target", "old_value", "scene")}
+                values, batch_extras = self.critic_forward(critic_x[rows], None if topology is None else topology[rows])
+                batch = {k: flat[k][idx] for k in ("target", "old_value", "scene") if k in flat}
                 critic_loss, critic_stats = self.critic_loss(
                     values.reshape(-1, C), batch, {k: v.flatten(0, 1) for k, v in batch_extras.items()}
                 )

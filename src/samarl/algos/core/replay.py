@@ -1,6 +1,5 @@
-"""The relational replay buffer: transitions of all agents of one environment, with the
-communication topology and reception masks of their step (docs/communication.md), as tensors on the training
-device.
+"""The replay buffer: transitions of all agents of one environment, with the named extras
+(`samarl.env.spec.EXTRAS`) the algorithm keeps, as tensors on the training device.
 
 One row is one environment at one step (all N agents together, so centralised critics see the
 joint action). Storage is circular: row `(ptr + k) % capacity`; the oldest rows are overwritten.
@@ -11,22 +10,25 @@ joint action). Storage is circular: row `(ptr + k) % capacity`; the oldest rows 
 | state            | [S]        | float32 | before.state                                             |
 | actions          | [N, A]     | float32 | the actions taken                                        |
 | reward           | [N]        | float32 | after.reward                                             |
-| reward_scene     | [N]        | float32 | after.reward_scene                                       |
-| reward_general   | [N]        | float32 | after.reward_general                                     |
-| scene            | [N]        | int64   | before.scene (the label of the state acted in)           |
 | next_obs         | [N, O]     | float32 | after.final_obs where the episode ended, else after.obs  |
 | next_state       | [S]        | float32 | after.final_state where it ended, else after.state       |
 | terminated       | []         | bool    | after.terminated (no bootstrap)                          |
 | truncated        | []         | bool    | after.truncated (bootstrap from next_obs / next_state)   |
-| topology         | [N, N]     | bool    | before.topology                                          |
-| reception        | [N]        | bool    | before.reception                                         |
-| next_topology    | [N, N]     | bool    | after.topology; before.topology where the episode ended  |
-| next_reception   | [N]        | bool    | after.reception; before.reception where it ended         |
 | steps            | []         | int64   | how many rewards `reward` sums (1; up to n with `NStepWindow`) |
 
-At an episode end the environment has already reset, so `after.topology` belongs to the next
-episode; the environment gives no final topology, and the graph of the step before is the
-closest one to the final state (the graph changes slowly), so that one is stored.
+and, for each extra the algorithm keeps (`extras_for`), in `TransitionBatch.extras`:
+
+| extra kind       | field          | from                                                      |
+|------------------|----------------|-----------------------------------------------------------|
+| reward           | NAME           | after.extras[NAME] (a part of the reward, summed with it) |
+| state            | NAME           | before.extras[NAME] (of the state acted in)               |
+| state, next      | next_NAME      | after.extras[NAME]; before.extras[NAME] where the episode ended |
+
+The tracking task's are reward_scene and reward_general (reward parts), scene (a state label),
+topology [N, N] and reception [N] (state extras with their next_ copy). At an episode end the
+environment has already reset, so `after.extras["topology"]` belongs to the next episode; the
+environment gives no final topology, and the graph of the step before is the closest one to the
+final state (the graph changes slowly), so that one is stored.
 
 With n-step returns (`NStepWindow`, `n_step` in the off-policy configuration) a row sums the
 rewards of up to n steps, r_t + gamma r_{t+1} + ... + gamma^{m-1} r_{t+m-1}, m = `steps` (fewer than n
@@ -41,11 +43,11 @@ proportional to w [len(buffer)] (DSBM's dynamic-switching resampling, prioritise
 from __future__ import annotations
 
 import dataclasses
-from typing import Any
+from typing import Any, Sequence
 
 import torch
 
-from samarl.env.spec import EnvSpec, StepResult
+from samarl.env.spec import EXTRAS, EnvSpec, StepResult, reward_extras
 
 
 @dataclasses.dataclass
@@ -56,28 +58,38 @@ class TransitionBatch:
     state: torch.Tensor
     actions: torch.Tensor
     reward: torch.Tensor
-    reward_scene: torch.Tensor
-    reward_general: torch.Tensor
-    scene: torch.Tensor
     next_obs: torch.Tensor
     next_state: torch.Tensor
     terminated: torch.Tensor
     truncated: torch.Tensor
-    topology: torch.Tensor
-    reception: torch.Tensor
-    next_topology: torch.Tensor
-    next_reception: torch.Tensor
     steps: torch.Tensor
     index: torch.Tensor  # [b] long, the buffer rows drawn
+    extras: dict[str, torch.Tensor]  # the kept extras and their next_ copies, by name
 
 
-SHARED_NEXT = (
-    ("next_obs", "obs"),
-    ("next_state", "state"),
-    ("next_topology", "topology"),
-    ("next_reception", "reception"),
-)
-"""The next_* fields a checkpoint may rebuild from the same field of a later row."""
+GENERIC = ("obs", "state", "actions", "reward", "next_obs", "next_state", "terminated", "truncated", "steps")
+"""The fields every transition has; the others are extras."""
+
+
+@dataclasses.dataclass(frozen=True)
+class Fields:
+    """Which stored fields come from where, for a set of kept extras."""
+
+    first: tuple[str, ...]  # of the step the transition starts with
+    last: tuple[str, ...]  # of the step it ends with (n-step: the last one in the window)
+    rewards: tuple[str, ...]  # summed over the steps of an n-step window
+    shared_next: tuple[tuple[str, str], ...]  # (next_*, *): a checkpoint may rebuild from a later row
+
+    @classmethod
+    def of(cls, extras: Sequence[str]) -> Fields:
+        state = [name for name in extras if EXTRAS[name].kind == "state"]
+        nexts = [name for name in state if EXTRAS[name].next]
+        return cls(
+            first=("obs", "state", "actions", *state),
+            last=("next_obs", "next_state", "terminated", "truncated", *(f"next_{name}" for name in nexts)),
+            rewards=("reward", *reward_extras(extras)),
+            shared_next=(("next_obs", "obs"), ("next_state", "state"), *((f"next_{n}", n) for n in nexts)),
+        )
 
 
 def _narrow(t: torch.Tensor) -> torch.Tensor:
@@ -93,61 +105,60 @@ def _narrow(t: torch.Tensor) -> torch.Tensor:
     return t
 
 
-def _layout(spec: EnvSpec) -> dict[str, tuple[tuple[int, ...], torch.dtype]]:
+def _layout(spec: EnvSpec, extras: Sequence[str]) -> dict[str, tuple[tuple[int, ...], torch.dtype]]:
     n, o, s, a = spec.n_agents, spec.obs_dim, spec.state_dim, spec.act_dim
     f, b = torch.float32, torch.bool
-    return {
+    layout = {
         "obs": ((n, o), f),
         "state": ((s,), f),
         "actions": ((n, a), f),
         "reward": ((n,), f),
-        "reward_scene": ((n,), f),
-        "reward_general": ((n,), f),
-        "scene": ((n,), torch.long),
         "next_obs": ((n, o), f),
         "next_state": ((s,), f),
         "terminated": ((), b),
         "truncated": ((), b),
-        "topology": ((n, n), b),
-        "reception": ((n,), b),
-        "next_topology": ((n, n), b),
-        "next_reception": ((n,), b),
         "steps": ((), torch.long),
     }
+    for name in extras:
+        extra = EXTRAS[name]
+        layout[name] = (extra.sizes(n), extra.dtype)
+        if extra.kind == "state" and extra.next:
+            layout[f"next_{name}"] = layout[name]
+    return layout
 
 
-def transition_fields(before: StepResult, actions: torch.Tensor, after: StepResult) -> dict[str, torch.Tensor]:
-    """The stored fields of one batched step, each [B, ...] (see the module table)."""
+def transition_fields(
+    before: StepResult, actions: torch.Tensor, after: StepResult, extras: Sequence[str] = ()
+) -> dict[str, torch.Tensor]:
+    """The stored fields of one batched step, each [B, ...] (see the module tables), with the
+    extras named in `extras`."""
     done = after.done  # [B]
     next_obs, next_state = after.obs, after.state
     if after.final_obs is not None:
         next_obs = torch.where(done[:, None, None], after.final_obs, after.obs)
     if after.final_state is not None:
         next_state = torch.where(done[:, None], after.final_state, after.state)
-    return {
+    fields = {
         "obs": before.obs,
         "state": before.state,
         "actions": actions,
         "reward": after.reward,
-        "reward_scene": after.reward_scene,
-        "reward_general": after.reward_general,
-        "scene": before.scene,
         "next_obs": next_obs,
         "next_state": next_state,
         "terminated": after.terminated,
         "truncated": after.truncated,
-        "topology": before.topology,
-        "reception": before.reception,
-        "next_topology": torch.where(done[:, None, None], before.topology, after.topology),
-        "next_reception": torch.where(done[:, None], before.reception, after.reception),
         "steps": torch.ones_like(done, dtype=torch.long),
     }
-
-
-# Fields of the step the n-step transition starts with, and of the step it ends with.
-_FIRST = ("obs", "state", "actions", "scene", "topology", "reception")
-_LAST = ("next_obs", "next_state", "terminated", "truncated", "next_topology", "next_reception")
-_REWARDS = ("reward", "reward_scene", "reward_general")
+    for name in extras:
+        extra = EXTRAS[name]
+        if extra.kind == "reward":
+            fields[name] = after.extras[name]
+            continue
+        fields[name] = before.extras[name]
+        if extra.next:
+            ended = done.view(-1, *(1,) * len(extra.shape))
+            fields[f"next_{name}"] = torch.where(ended, before.extras[name], after.extras[name])
+    return fields
 
 
 class NStepWindow:
@@ -167,10 +178,11 @@ class NStepWindow:
     as in Rainbow and D4PG: a bias that grows with n and with how far the buffer's policy is from
     the current one. The loop is over the n steps of the window, not over worlds or agents."""
 
-    def __init__(self, n: int, gamma: float) -> None:
+    def __init__(self, n: int, gamma: float, extras: Sequence[str] = ()) -> None:
         if n < 2:
             raise ValueError(f"n={n}: an n-step window needs n >= 2 (n = 1 is the one-step transition)")
         self.n, self.gamma = n, gamma
+        self.fields = Fields.of(extras)
         self.window: list[dict[str, torch.Tensor]] = []
 
     def clear(self) -> None:
@@ -181,16 +193,17 @@ class NStepWindow:
         if len(self.window) < self.n:
             return None
         first = self.window[0]
-        out = {name: first[name] for name in _FIRST}
-        out.update({name: torch.zeros_like(first[name]) for name in _REWARDS})
-        out.update({name: first[name] for name in _LAST})  # replaced below, step 0 first
+        f = self.fields
+        out = {name: first[name] for name in f.first}
+        out.update({name: torch.zeros_like(first[name]) for name in f.rewards})
+        out.update({name: first[name] for name in f.last})  # replaced below, step 0 first
         steps = torch.zeros_like(first["terminated"], dtype=torch.long)  # [B]
         running = torch.ones_like(first["terminated"])  # [B]: the episode of step t goes on
         discount = 1.0
         for step in self.window:
-            for name in _REWARDS:
+            for name in f.rewards:
                 out[name] += discount * step[name] * running[:, None]
-            for name in _LAST:
+            for name in f.last:
                 shape = (-1,) + (1,) * (step[name].dim() - 1)
                 out[name] = torch.where(running.view(shape), step[name], out[name])
             steps += running
@@ -210,13 +223,18 @@ class NStepWindow:
 
 
 class ReplayBuffer:
-    """Circular buffer of `capacity` rows of the fields above, on `device`."""
+    """Circular buffer of `capacity` rows of the fields above, with the extras named in `extras`,
+    on `device`."""
 
-    def __init__(self, spec: EnvSpec, capacity: int, device: torch.device | str = "cpu") -> None:
+    def __init__(
+        self, spec: EnvSpec, capacity: int, device: torch.device | str = "cpu", extras: Sequence[str] = ()
+    ) -> None:
         if capacity < 1:
             raise ValueError(f"capacity={capacity} must be at least 1")
         self.spec, self.capacity, self.device = spec, capacity, torch.device(device)
-        self.layout = _layout(spec)
+        self.extras = tuple(extras)
+        self.layout = _layout(spec, self.extras)
+        self.shared_next = Fields.of(self.extras).shared_next
         self.storage = {
             name: torch.zeros((capacity, *shape), dtype=dtype, device=self.device)
             for name, (shape, dtype) in self.layout.items()
@@ -230,7 +248,7 @@ class ReplayBuffer:
 
     def add(self, before: StepResult, actions: torch.Tensor, after: StepResult) -> None:
         """Store the B transitions of one batched step."""
-        self.add_fields(transition_fields(before, actions, after))
+        self.add_fields(transition_fields(before, actions, after, self.extras))
 
     def add_fields(self, fields: dict[str, torch.Tensor]) -> None:
         """Store B rows given field by field (each [B, ...], names and shapes of the layout)."""
@@ -262,7 +280,9 @@ class ReplayBuffer:
 
     def gather(self, index: torch.Tensor) -> TransitionBatch:
         """The rows `index` [b] as a batch."""
-        return TransitionBatch(**{name: t[index] for name, t in self.storage.items()}, index=index)
+        rows = {name: t[index] for name, t in self.storage.items()}
+        extras = {name: rows.pop(name) for name in list(rows) if name not in GENERIC}
+        return TransitionBatch(**rows, index=index, extras=extras)
 
     def sample(
         self, batch_size: int, generator: torch.Generator, weights: torch.Tensor | None = None
@@ -303,7 +323,7 @@ class ReplayBuffer:
 
     def _same_rows(self, rows: torch.Tensor, later: torch.Tensor) -> torch.Tensor:
         same = torch.ones(len(rows), dtype=torch.bool, device=self.device)
-        for nxt, cur in SHARED_NEXT:
+        for nxt, cur in self.shared_next:
             a, b = self.storage[nxt][rows], self.storage[cur][later]
             same &= (a == b).reshape(len(rows), -1).all(1)
         return same
@@ -319,7 +339,7 @@ class ReplayBuffer:
             stride, rows = match
             derived = torch.zeros(self.size, dtype=torch.bool, device=self.device)
             derived[rows] = True
-            for nxt, _ in SHARED_NEXT:
+            for nxt, _ in self.shared_next:
                 storage[nxt] = storage[nxt][~derived.cpu()]
             out["next_from_later_row"] = {"stride": stride, "derived": derived.cpu()}
         return out
@@ -341,12 +361,12 @@ class ReplayBuffer:
                     f"replay field {name}: checkpoint rows {tuple(saved.shape[1:])}, buffer {tuple(t.shape[1:])}"
                 )
             t.zero_()
-            if derived is not None and name in dict(SHARED_NEXT):
+            if derived is not None and name in dict(self.shared_next):
                 t[: self.size][~derived] = saved
             else:
                 t[: saved.shape[0]] = saved
         if derived is not None:
             rows, later = self._successor(int(shared["stride"]))
             keep = derived[rows]
-            for nxt, cur in SHARED_NEXT:
+            for nxt, cur in self.shared_next:
                 self.storage[nxt][rows[keep]] = self.storage[cur][later[keep]]

@@ -1,6 +1,6 @@
 """`SyntheticEnv`: a `BatchedMultiAgentEnv` of seeded random tensors, with every field of
-`StepResult` filled (scene labels, a random topology, reception masks, terminations,
-truncations, auto-reset). It lets algorithm tests exercise masks and episode ends without a
+`StepResult` filled and every extra its spec names (reward parts, scene labels, a random
+topology, reception masks), terminations, truncations and auto-reset. It lets algorithm tests exercise masks and episode ends without a
 simulator; it teaches nothing (rewards do not depend on actions).
 """
 
@@ -10,7 +10,7 @@ from typing import Any
 
 import torch
 
-from samarl.env.spec import EnvSpec, StepResult
+from samarl.env.spec import EnvSpec, StepResult, reward_extras
 
 
 class SyntheticEnv:
@@ -32,25 +32,32 @@ class SyntheticEnv:
         return torch.rand(shape, generator=self.generator)
 
     def _observe(self) -> dict[str, torch.Tensor]:
+        """obs, state and the state extras the spec names (drawn in a fixed order)."""
         b, n, s = self.num_envs, self.spec.n_agents, self.spec
-        topology = (self._rand(b, n, n) < self.link_prob) | torch.eye(n, dtype=torch.bool)
-        scene = (
-            torch.randint(0, s.n_scenes, (b, n), generator=self.generator)
-            if s.n_scenes
-            else torch.full((b, n), -1, dtype=torch.long)
-        )
-        return {
-            "obs": self._rand(b, n, s.obs_dim) * 2 - 1,
-            "state": self._rand(b, s.state_dim) * 2 - 1,
-            "scene": scene,
-            "topology": topology,
-            "reception": self._rand(b, n) < self.link_prob,
-        }
+        out = {}
+        if "topology" in s.extras:
+            out["topology"] = (self._rand(b, n, n) < self.link_prob) | torch.eye(n, dtype=torch.bool)
+        if "scene" in s.extras:
+            out["scene"] = torch.randint(0, s.n_scenes, (b, n), generator=self.generator)
+        out["obs"] = self._rand(b, n, s.obs_dim) * 2 - 1
+        out["state"] = self._rand(b, s.state_dim) * 2 - 1
+        if "reception" in s.extras:
+            out["reception"] = self._rand(b, n) < self.link_prob
+        return out
 
-    def _to_device(self, result: StepResult) -> StepResult:
+    def _rewards(self) -> dict[str, torch.Tensor]:
+        """The reward extras the spec names, each uniform in [-0.5, 0.5]."""
+        b, n = self.num_envs, self.spec.n_agents
+        return {name: self._rand(b, n) - 0.5 for name in reward_extras(self.spec.extras)}
+
+    def _result(self, obs: dict[str, torch.Tensor], **fields: Any) -> StepResult:
+        extras = {k: v for k, v in obs.items() if k not in ("obs", "state")}
+        extras.update(fields.pop("extras", {}))
+        result = StepResult(obs=obs["obs"], state=obs["state"], extras=extras, **fields)
         for name, value in vars(result).items():
             if isinstance(value, torch.Tensor):
                 setattr(result, name, value.to(self.device))
+        result.extras = {k: v.to(self.device) for k, v in result.extras.items()}
         return result
 
     def reset(self, seed: int | None = None) -> StepResult:
@@ -59,11 +66,8 @@ class SyntheticEnv:
         b, n = self.num_envs, self.spec.n_agents
         self.t.zero_()
         zeros, no = torch.zeros(b, n), torch.zeros(b, dtype=torch.bool)
-        return self._to_device(
-            StepResult(
-                reward=zeros, reward_scene=zeros, reward_general=zeros, terminated=no, truncated=no, **self._observe()
-            )
-        )
+        rewards = {name: zeros for name in reward_extras(self.spec.extras)}
+        return self._result(self._observe(), reward=zeros, terminated=no, truncated=no, extras=rewards)
 
     def step(self, actions: torch.Tensor) -> StepResult:
         b, n = self.num_envs, self.spec.n_agents
@@ -71,27 +75,25 @@ class SyntheticEnv:
             raise ValueError(f"actions must be {(b, n, self.spec.act_dim)}, got {tuple(actions.shape)}")
         self.t += 1
         final = self._observe()
-        reward_scene, reward_general = self._rand(b, n) - 0.5, self._rand(b, n) - 0.5
+        rewards = self._rewards()
+        reward = sum(rewards.values()) if rewards else self._rand(b, n) - 0.5
         terminated = self._rand(b) < self.terminate_prob
         truncated = ~terminated & (self.t >= self.spec.episode_limit)
         done = terminated | truncated
         fresh = self._observe()
         self.t[done] = 0
-        return self._to_device(
-            StepResult(
-                obs=torch.where(done[:, None, None], fresh["obs"], final["obs"]),
-                state=torch.where(done[:, None], fresh["state"], final["state"]),
-                reward=reward_scene + reward_general,
-                reward_scene=reward_scene,
-                reward_general=reward_general,
-                scene=torch.where(done[:, None], fresh["scene"], final["scene"]),
-                terminated=terminated,
-                truncated=truncated,
-                topology=torch.where(done[:, None, None], fresh["topology"], final["topology"]),
-                reception=torch.where(done[:, None], fresh["reception"], final["reception"]),
-                final_obs=final["obs"],
-                final_state=final["state"],
-            )
+        after = {
+            name: torch.where(done.view(-1, *(1,) * (value.dim() - 1)), fresh[name], value)
+            for name, value in final.items()
+        }
+        return self._result(
+            after,
+            reward=reward,
+            terminated=terminated,
+            truncated=truncated,
+            final_obs=final["obs"],
+            final_state=final["state"],
+            extras=rewards,
         )
 
     def state_dict(self) -> dict[str, Any]:

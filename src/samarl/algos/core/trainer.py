@@ -22,8 +22,9 @@ are logged the same way. Warm-up and `updates_per_step` do not apply to it.
 
 **Episode return** (the number on every convergence curve): the sum over the episode's steps of
 the reward averaged over agents, R = sum_t (1/N) sum_i r_{t,i}. The same aggregation is logged for
-`reward_scene`, `reward_general` and every entry of `StepResult.info["reward_components"]`
-(a dict of [B, N] tensors, when the environment provides it).
+every reward extra (`reward_scene` as `return_scene`, `reward_general` as `return_general`) and
+every entry of `StepResult.info["reward_components"]` (a dict of [B, N] tensors, when the
+environment provides it).
 
 Run directory: `run.json` (configuration and metadata), `episodes.jsonl` (one line per finished
 training episode), `eval.jsonl` (one line per evaluation), `tb/` (TensorBoard), `checkpoint.pt`
@@ -55,7 +56,7 @@ from samarl.algos.core.algorithm import Algorithm, Scheduled, SelfCollecting
 from samarl.algos.core.seeding import derive_seed, global_rng_state, make_generator, set_global_rng_state
 from samarl.configbase import StrictModel
 from samarl.extras import available
-from samarl.env.spec import BatchedMultiAgentEnv, StepResult
+from samarl.env.spec import BatchedMultiAgentEnv, StepResult, reward_extras
 
 CHECKPOINT_FORMAT = 2
 
@@ -113,8 +114,8 @@ class EpisodeTracker:
 
     def step(self, after: StepResult) -> list[dict[str, float]]:
         self._add("return", after.reward)
-        self._add("return_scene", after.reward_scene)
-        self._add("return_general", after.reward_general)
+        for name in reward_extras(list(after.extras)):  # reward_scene -> return_scene
+            self._add(f"return_{name.removeprefix('reward_')}", after.extras[name])
         for name, value in after.info.get("reward_components", {}).items():
             self._add(f"return_{name}", value)
         self.length += 1
@@ -488,9 +489,10 @@ class Trainer:
         if payload["env"] is not None and hasattr(env, "load_state_dict"):
             env.load_state_dict(payload["env"])
             current = payload["current"]
-            trainer.current = StepResult(
-                **{k: (v.to(env.device) if isinstance(v, torch.Tensor) else v) for k, v in current.items()}
+            trainer.current = StepResult.from_fields(
+                {k: (v.to(env.device) if isinstance(v, torch.Tensor) else v) for k, v in current.items()}
             )
+            trainer.current.extras = {k: v.to(env.device) for k, v in trainer.current.extras.items()}
         else:
             # No environment state: start fresh episodes (the continuation is then not exact).
             trainer.current = env.reset(seed=derive_seed(config.seed, 4, trainer.env_steps))
