@@ -138,13 +138,26 @@ def test_incomplete_runs_missing_trajectories_and_wall_time_are_read_from_the_fi
             }
         )
     )
+    # The training's own clock (eval.jsonl's wall_s) first; sweep.json's seconds where a run has none.
+    clocks = {("maddpg", "4v2-calm"): (None, None), ("mappo", "4v2-calm"): (600.0, 900.0)}
+    clocks[("mappo", "4v2-interfered")] = (None, None)
+    for (algo, preset), seconds in clocks.items():
+        for seed, clock in zip(SEEDS, seconds):
+            log = copy / algo / preset / f"seed{seed}" / "eval.jsonl"
+            records = [json.loads(line) for line in log.read_text().splitlines()]
+            for r in records:
+                r.pop("wall_s", None)
+            if clock is not None:
+                records[-1]["wall_s"] = clock
+            log.write_text("".join(json.dumps(r) + "\n" for r in records))
     written = rep.write_report(copy, tmp_path / "out")
     md = (tmp_path / "out" / "results.md").read_text()
     assert "`mappo/4v2-calm/seed1`" in md.split("## Figures")[0]
     setup = {(r["scenario"], r["algorithm"]): r for r in _table(md, "Setup")}
     assert setup[("4v2-calm", "MAPPO")]["complete seeds"] == "1 of 2"
     assert setup[("4v2-calm", "MADDPG")]["wall time per seed"] == "2.0–3.0 min"
-    assert setup[("4v2-calm", "MAPPO")]["wall time per seed"] == "not recorded"
+    assert setup[("4v2-calm", "MAPPO")]["wall time per seed"] == "10.0–15.0 min"
+    assert setup[("4v2-interfered", "MAPPO")]["wall time per seed"] == "not recorded"
     accuracy = {(r["scenario"], r["policy"]): r for r in _table(md, "Tracking accuracy")}
     assert accuracy[("4v2-calm", "MAPPO")]["n"] == "1" and accuracy[("4v2-calm", "MAPPO")]["95 % interval"] == "—"
     assert "- 4v2: skipped, no run of this scale has trajectories.npz." in md

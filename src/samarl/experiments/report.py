@@ -390,8 +390,9 @@ def _results_markdown(
         "",
         "## Setup",
         "",
-        "Ranges (a–b) where seeds differ; a seed is complete when its eval_final.json exists; wall time "
-        "where sweep.json records it.",
+        "Ranges (a–b) where seeds differ; a seed is complete when its eval_final.json exists; wall time: "
+        "the training's own clock at its last evaluation (eval.jsonl, summed over resumed sittings), else "
+        "sweep.json's record.",
         "",
         _setup_table(sweep),
         "",

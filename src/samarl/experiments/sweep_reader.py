@@ -57,7 +57,9 @@ class Run:
     scenario: dict[str, Any]  # scenario.json
     returns: np.ndarray  # [episodes] training episode returns in episode order
     final: dict[str, Any] | None  # eval_final.json; None while the run is incomplete
-    wall_seconds: float | None = None  # from DIR/sweep.json where its entry of the run records "seconds"
+    wall_seconds: float | None = None
+    """The training's own clock at its last evaluation (eval.jsonl's wall_s, summed over resumed
+    sittings), else DIR/sweep.json's "seconds" for the run (which counts only the last sitting)."""
     curve: np.ndarray = dataclasses.field(default_factory=lambda: np.zeros((0, 2)))
     """[evaluations, 2]: (env step, accuracy) of every in-training evaluation (eval.jsonl)."""
 
@@ -175,7 +177,16 @@ def _load_run(algorithm: str, preset_dir: Path, seed: int, path: Path) -> Run:
     returns = _read_returns(path)
     run = Run(algorithm, preset, seed, path, meta, scenario, returns, final)
     run.curve = _read_pairs(path / "eval.jsonl", "env_step", "accuracy_mean")  # (env step, accuracy)
+    clock = [float(r["wall_s"]) for r in _eval_records(path) if isinstance(r.get("wall_s"), (int, float))]
+    run.wall_seconds = max(clock) if clock else None
     return run
+
+
+def _eval_records(path: Path) -> list[dict[str, Any]]:
+    try:
+        return read_jsonl(path / "eval.jsonl")
+    except RunError as exc:
+        raise ReportError(str(exc)) from None
 
 
 def _read_returns(path: Path) -> np.ndarray:
@@ -235,7 +246,7 @@ def load_sweep(root: str | os.PathLike, skip: str | os.PathLike | None = None) -
         raise ReportError(f"{root}: no training runs found; expected {layout}")
     for run, seconds in _sweep_seconds(root).items():
         for r in runs:
-            if r.path.relative_to(root).as_posix() == run:
+            if r.path.relative_to(root).as_posix() == run and r.wall_seconds is None:
                 r.wall_seconds = seconds
     references: list[Reference] = []
     ref_root = root / REFERENCE_DIR
