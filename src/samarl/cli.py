@@ -191,7 +191,7 @@ def cmd_summarize(args: argparse.Namespace) -> int:
     from samarl.experiments.summaries import summarize
 
     try:
-        written = summarize(args.dir, args.out)
+        written = summarize(args.dir, args.out, complete_only=args.complete_only)
     except ReportError as exc:
         print(f"samarl summarize: {exc}", file=sys.stderr)
         return 2
@@ -500,6 +500,9 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("dir", metavar="DIR", help="the sweep directory DIR/ALGO/PRESET/seedS/")
     p.add_argument("--out", required=True, help="the folder of the summaries (then: samarl report OUT)")
+    p.add_argument(
+        "--complete-only", action="store_true", help="leave out the runs still training (no eval_final.json yet)"
+    )
     p.set_defaults(func=cmd_summarize)
     return parser
 

@@ -36,3 +36,15 @@ def test_the_report_of_the_summaries_is_the_report_of_the_sweep(sweep_dir, repor
 def test_summaries_must_go_elsewhere_than_the_sweep(sweep_dir, capsys):
     assert main(["summarize", str(sweep_dir), "--out", str(sweep_dir)]) == 2
     assert "another folder than the sweep itself" in capsys.readouterr().err
+
+
+def test_complete_only_leaves_out_the_runs_still_training(sweep_dir, tmp_path, capsys):
+    import shutil
+
+    copy = tmp_path / "sweep"
+    shutil.copytree(sweep_dir, copy, ignore=shutil.ignore_patterns("report", "tb", "checkpoint.pt"))
+    (copy / "mappo" / "4v2-calm" / "seed1" / "eval_final.json").unlink()
+    out = tmp_path / "summaries"
+    assert main(["summarize", str(copy), "--out", str(out), "--complete-only"]) == 0
+    assert "7 runs summarised" in capsys.readouterr().out
+    assert not (out / "mappo" / "4v2-calm" / "seed1").exists() and (out / "mappo" / "4v2-calm" / "seed0").is_dir()

@@ -12,7 +12,9 @@ For every run DIR/ALGO/PRESET/seedS/ it keeps
 
 and drops the checkpoint, the TensorBoard events and the per-episode log. The references
 (DIR/_reference/POLICY/PRESET[/seedS]/eval_final.json) and DIR/sweep.json are copied. Every file is
-written atomically; a second call rewrites the summaries of the runs that changed since.
+written atomically; a second call rewrites the summaries of the runs that changed since. With
+`complete_only` (`--complete-only`) the runs still training (no eval_final.json) are left out, so
+a sweep in progress can be committed with the seeds it has finished.
 `samarl.experiments.sweep_reader` reads returns.npz where episodes.jsonl is absent.
 """
 
@@ -37,14 +39,17 @@ def _copy_atomic(src: Path, dst: Path) -> None:
     os.replace(tmp, dst)
 
 
-def summarize(sweep_dir: str | os.PathLike, out: str | os.PathLike) -> list[Path]:
-    """Write the summaries of every run under `sweep_dir` to `out`; returns the run folders written."""
+def summarize(sweep_dir: str | os.PathLike, out: str | os.PathLike, complete_only: bool = False) -> list[Path]:
+    """Write the summaries of every run under `sweep_dir` to `out` (only the complete ones with
+    `complete_only`); returns the run folders written."""
     from samarl.experiments.report import snapshot_run  # the report's choice of snapshot run
 
     root, out = Path(sweep_dir), Path(out)
     if out.resolve() == root.resolve():
         raise ReportError(f"{out}: the summaries must go to another folder than the sweep itself")
     sweep = load_sweep(root, skip=out)
+    if complete_only:
+        sweep.runs = [r for r in sweep.runs if r.final is not None]
     drawn = {r.path for scale in PAPER_SCALES if (r := snapshot_run(sweep, scale)) is not None}
     written = []
     for run in sweep.runs:
