@@ -8,6 +8,7 @@ import pytest
 
 from samarl.experiments.stats import (
     bootstrap_ci,
+    difference_ci,
     interval,
     iqm,
     mean_ci,
@@ -51,6 +52,31 @@ def test_coverage_on_simulated_data_of_known_mean():
         s = bootstrap_ci(rng.beta(8, 2, size=10), 0.0, 1.0, resamples=2000, seed=k)
         hits += s.low <= 0.8 <= s.high
     assert 0.88 <= hits / trials <= 0.99
+
+
+def test_the_difference_of_two_means_covers_a_known_difference_and_stays_in_its_range():
+    """Beta(8, 2) against Beta(7, 3) accuracies (means 0.8 and 0.7), 5 seeds each, 300 pairs: the
+    interval of the change covers -0.1 about as often as the one-sample interval covers its mean,
+    and never leaves [min(after) - max(before), max(after) - min(before)] (so never [-1, 1]); measured
+    at 0.91 here."""
+    rng = np.random.default_rng(2)
+    hits, trials = 0, 300
+    for k in range(trials):
+        before, after = rng.beta(8, 2, size=5), rng.beta(7, 3, size=5)
+        d = difference_ci(before, after, 0.0, 1.0, resamples=2000, seed=k)
+        assert d.mean == pytest.approx(after.mean() - before.mean())
+        assert after.min() - before.max() <= d.low <= d.mean <= d.high <= after.max() - before.min()
+        hits += d.low <= -0.1 <= d.high
+    assert 0.82 <= hits / trials <= 0.99
+
+
+def test_the_difference_handles_one_value_equal_values_and_values_out_of_range():
+    one = difference_ci([0.9], [0.8, 0.7], 0.0, 1.0)
+    assert one.n == 1 and math.isinf(one.low) and math.isinf(one.high) and one.mean == pytest.approx(-0.15)
+    same = difference_ci([0.9] * 3, [0.6] * 4, 0.0, 1.0)
+    assert same.low == same.mean == same.high == pytest.approx(-0.3)
+    with pytest.raises(ValueError, match="outside"):
+        difference_ci([0.5, 1.5], [0.5], 0.0, 1.0)
 
 
 def test_interval_uses_the_bounds_of_the_metric():

@@ -262,3 +262,12 @@ def test_a_single_seed_gives_its_own_line_without_a_band():
 
 def test_the_grid_has_about_a_hundred_bins():
     assert rep.bin_width(80) == 1 and rep.bin_width(1000) == 10 and rep.bin_width(1001) == 11
+
+
+def test_the_calm_to_interfered_change_is_the_difference_of_the_seed_means(sweep_dir, report_dir):
+    rows = _table((report_dir / "results.md").read_text(), "Calm and interfered")
+    assert {(r["scale"], r["algorithm"]) for r in rows} == {("4v2", a.upper()) for a in ALGORITHMS}
+    for r in rows:
+        calm, interfered = (_seed_mean(sweep_dir, r["algorithm"].lower(), p, "accuracy") for p in PRESETS)
+        assert float(r["change"].split()[0]) == pytest.approx(interfered - calm, abs=1e-3)
+        assert r["seeds (calm, interfered)"] == f"{len(SEEDS)}, {len(SEEDS)}"

@@ -42,6 +42,7 @@ from samarl.experiments.report_cells import (
     Cell,
     bin_width,
     convergence_cells,
+    interference_cells,
     binned,
     convergence_curve,
     reference_cell,
@@ -103,6 +104,38 @@ def _mean_interval(cell: Cell | None, decimals: int) -> str:
         return "—"
     interval = _interval(cell.summary, decimals)
     return _num(cell.summary.mean, decimals) + ("" if interval == "—" else f" {interval}")
+
+
+def _interference_section(sweep: Sweep) -> list[str]:
+    """The calm -> interfered change of each algorithm's accuracy on every scale run in both."""
+    cells = interference_cells(sweep)
+    if not cells:
+        return []
+    d = DECIMALS["accuracy"]
+    return [
+        "## Calm and interfered",
+        "",
+        "Tracking accuracy on each scale's calm and interfered scenario (the interfered one trained and "
+        "evaluated in its own currents) and the change, interfered minus calm: mean over seeds [95 % "
+        "percentile-bootstrap interval of the difference, the two scenarios' seeds resampled "
+        "independently; it stays inside [-1, 1]].",
+        "",
+        _markdown_table(
+            ["scale", "algorithm", "seeds (calm, interfered)", "calm", "interfered", "change"],
+            [
+                [
+                    scale,
+                    figures.label(algo),
+                    f"{calm.summary.n}, {interfered.summary.n}",
+                    _mean_interval(calm, d),
+                    _mean_interval(interfered, d),
+                    f"{change.mean:+.{d}f} {_interval(change, d)}",
+                ]
+                for scale, algo, calm, interfered, change in cells
+            ],
+        ),
+        "",
+    ]
 
 
 def _span(values: list, decimals: int = 0) -> str:
@@ -493,6 +526,7 @@ def _results_markdown(
             "",
         ]
 
+    lines += _interference_section(sweep)
     lines += [
         "## Other metrics",
         "",

@@ -16,7 +16,7 @@ import math
 
 import numpy as np
 
-from samarl.experiments.stats import Summary, interval
+from samarl.experiments.stats import METRIC_BOUNDS, Summary, difference_ci, interval
 from samarl.experiments.sweep_reader import Run, Sweep
 from samarl.viz import figures
 from samarl.viz.figures import Bar, Curve
@@ -216,4 +216,21 @@ def convergence_cells(sweep: Sweep) -> list[tuple[str, str, Cell, Cell, Cell]]:
                 Cell(interval(final, "accuracy"), "seeds", final),
             )
         )
+    return rows
+
+
+def interference_cells(sweep: Sweep) -> list[tuple[str, str, Cell, Cell, Summary]]:
+    """(scale, algorithm, calm accuracy, interfered accuracy, interfered - calm) for every
+    algorithm with final evaluations on both conditions of a scale; the change's interval is
+    `difference_ci` over the two cells' seeds (independent runs)."""
+    rows = []
+    scales = dict.fromkeys(preset.partition("-")[0] for preset in sweep.presets())
+    for scale in scales:
+        for algo in sweep.algorithms():
+            calm = algorithm_cell(sweep, algo, f"{scale}-calm", "accuracy")
+            interfered = algorithm_cell(sweep, algo, f"{scale}-interfered", "accuracy")
+            if calm is None or interfered is None:
+                continue
+            change = difference_ci(calm.values, interfered.values, *METRIC_BOUNDS["accuracy"])
+            rows.append((scale, algo, calm, interfered, change))
     return rows

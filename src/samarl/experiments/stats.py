@@ -108,6 +108,40 @@ def bootstrap_ci(
     return Summary(mean, float(max(lo, x.min())), float(min(hi, x.max())), n)
 
 
+def difference_ci(
+    before,
+    after,
+    low: float = -math.inf,
+    high: float = math.inf,
+    confidence: float = CONFIDENCE,
+    resamples: int = RESAMPLES,
+    seed: int = 0,
+) -> Summary:
+    """mean(after) - mean(before) with the percentile-bootstrap interval of that difference, the
+    two samples resampled independently (different runs: the seeds of two scenarios are not
+    paired). Each resampled difference is a difference of means of observed values, so the interval
+    stays inside [min(after) - max(before), max(after) - min(before)], and so inside
+    [low - high, high - low] for values in [low, high] (checked, as in `bootstrap_ci`). n is the
+    smaller sample; with a single value on either side the interval is infinitely wide."""
+    a, b = (np.asarray(v, dtype=float) for v in (before, after))
+    a, b = a[np.isfinite(a)], b[np.isfinite(b)]
+    for x in (a, b):
+        if len(x) and (x.min() < low or x.max() > high):
+            raise ValueError(f"values outside [{low}, {high}]: min {x.min()}, max {x.max()}")
+    n = min(len(a), len(b))
+    if n == 0:
+        return Summary(float("nan"), float("nan"), float("nan"), 0)
+    diff = float(b.mean() - a.mean())
+    if n == 1:
+        return Summary(diff, -math.inf, math.inf, 1)
+    rng = np.random.default_rng(seed)
+    means_a = a[rng.integers(0, len(a), size=(resamples, len(a)))].mean(axis=1)
+    means_b = b[rng.integers(0, len(b), size=(resamples, len(b)))].mean(axis=1)
+    alpha = (1.0 - confidence) / 2.0
+    lo, hi = np.quantile(means_b - means_a, [alpha, 1.0 - alpha])
+    return Summary(diff, float(max(lo, b.min() - a.max())), float(min(hi, b.max() - a.min())), n)
+
+
 def interval(values, metric: str, confidence: float = CONFIDENCE) -> Summary:
     """The interval of the project: `bootstrap_ci` inside the bounds of `metric` (METRIC_BOUNDS)."""
     low, high = METRIC_BOUNDS.get(metric, (-math.inf, math.inf))
