@@ -15,6 +15,9 @@ def test_the_report_of_the_summaries_is_the_report_of_the_sweep(sweep_dir, repor
     run = out / "maddpg" / "4v2-calm" / "seed0"
     kept = {"run.json", "scenario.json", "eval.jsonl", "eval_final.json", "returns.npz"}
     assert {p.name for p in run.iterdir()} - {"trajectories.npz"} == kept
+    meta = json.loads((run / "run.json").read_text())
+    assert meta["trainer"]["run_dir"] == "maddpg/4v2-calm/seed0"  # no path of the machine
+    assert str(sweep_dir) not in "".join(p.read_text() for p in out.rglob("*.json"))
     assert not list(out.rglob("episodes.jsonl")) and not list(out.rglob("checkpoint.pt")) and not list(out.rglob("tb"))
     lines = [
         json.loads(x) for x in (sweep_dir / "maddpg" / "4v2-calm" / "seed0" / "episodes.jsonl").read_text().splitlines()

@@ -3,7 +3,9 @@ reads, small enough to commit, so the report can be regenerated from the reposit
 
 For every run DIR/ALGO/PRESET/seedS/ it keeps
 
-    run.json, scenario.json, eval.jsonl, eval_final.json   as they are (a few tens of kB)
+    run.json, scenario.json, eval.jsonl, eval_final.json   as they are (a few tens of kB), but
+                                                            run.json's trainer.run_dir relative to
+                                                            the sweep (no path of the machine)
     returns.npz                                             the training episodes' returns in
                                                             episode order ("returns"),
                                                             instead of episodes.jsonl (MBs)
@@ -20,13 +22,14 @@ a sweep in progress can be committed with the seeds it has finished.
 
 from __future__ import annotations
 
+import json
 import os
 import shutil
 from pathlib import Path
 
 import numpy as np
 
-from samarl.experiments.files import write_npz_atomic
+from samarl.experiments.files import write_json_atomic, write_npz_atomic
 from samarl.experiments.sweep_reader import PAPER_SCALES, RETURNS_NPZ, ReportError, load_sweep
 
 KEPT = ("run.json", "scenario.json", "eval.jsonl", "eval_final.json")
@@ -55,7 +58,12 @@ def summarize(sweep_dir: str | os.PathLike, out: str | os.PathLike, complete_onl
     for run in sweep.runs:
         dst = out / run.path.relative_to(root)
         for name in KEPT:
-            if (run.path / name).exists():
+            if name == "run.json":
+                meta = json.loads(json.dumps(run.meta))  # a copy
+                meta.setdefault("trainer", {})["run_dir"] = run.path.relative_to(root).as_posix()
+                dst.mkdir(parents=True, exist_ok=True)
+                write_json_atomic(dst / name, meta)
+            elif (run.path / name).exists():
                 _copy_atomic(run.path / name, dst / name)
         write_npz_atomic(dst / RETURNS_NPZ, {"returns": np.asarray(run.returns, dtype=np.float64)})
         if run.path in drawn:
