@@ -31,7 +31,7 @@ from samarl.env.metrics import MetricTracker
 from samarl.env.reward import COMPONENTS, Reward
 from samarl.env.scenario import TrackingScenario
 from samarl.env.scenes import N_SCENES
-from samarl.env.spec import EXTRAS, EnvSpec, StepResult, as_actions, batch_size, usable_device
+from samarl.env.spec import EnvSpec, StepResult, as_actions, batch_size, usable_device
 from samarl.env.state import EnvState, from_flat
 from samarl.env.tasking import head_view
 from samarl.execution.flags import ErrorFlag, raise_flag
@@ -104,7 +104,7 @@ class TrackingEnv:
             act_dim=ACTION_DIM,
             n_scenes=N_SCENES,
             episode_limit=self.max_steps,
-            extras=tuple(EXTRAS),  # reward_scene, reward_general, scene, topology, reception
+            extras=("reward_scene", "reward_general", "scene", "topology", "reception"),  # what _observe gives
         )
         self.metrics = MetricTracker(
             num_envs,
