@@ -75,6 +75,15 @@ def mean_ci(values, confidence: float = CONFIDENCE) -> Summary:
     return Summary(mean, mean - h, mean + h, n)
 
 
+def _finite_within(values, low: float, high: float) -> np.ndarray:
+    """The finite values as floats; a ValueError where one lies outside [low, high] (checked, not clipped)."""
+    x = np.asarray(values, dtype=float)
+    x = x[np.isfinite(x)]
+    if len(x) and (x.min() < low or x.max() > high):
+        raise ValueError(f"values outside [{low}, {high}]: min {x.min()}, max {x.max()}")
+    return x
+
+
 def bootstrap_ci(
     values,
     low: float = -math.inf,
@@ -91,11 +100,8 @@ def bootstrap_ci(
     that are all equal get a zero-width one. With few seeds (3-5) the percentile interval is
     narrower than the true 95 % (it ignores that the sample's spread is itself uncertain); it is
     what rliable and most RL papers report, and the seed count is always printed beside it."""
-    x = np.asarray(values, dtype=float)
-    x = x[np.isfinite(x)]
+    x = _finite_within(values, low, high)
     n = len(x)
-    if n and (x.min() < low or x.max() > high):
-        raise ValueError(f"values outside [{low}, {high}]: min {x.min()}, max {x.max()}")
     if n == 0:
         return Summary(float("nan"), float("nan"), float("nan"), 0)
     mean = float(x.mean())
@@ -123,11 +129,7 @@ def difference_ci(
     stays inside [min(after) - max(before), max(after) - min(before)], and so inside
     [low - high, high - low] for values in [low, high] (checked, as in `bootstrap_ci`). n is the
     smaller sample; with a single value on either side the interval is infinitely wide."""
-    a, b = (np.asarray(v, dtype=float) for v in (before, after))
-    a, b = a[np.isfinite(a)], b[np.isfinite(b)]
-    for x in (a, b):
-        if len(x) and (x.min() < low or x.max() > high):
-            raise ValueError(f"values outside [{low}, {high}]: min {x.min()}, max {x.max()}")
+    a, b = _finite_within(before, low, high), _finite_within(after, low, high)
     n = min(len(a), len(b))
     if n == 0:
         return Summary(float("nan"), float("nan"), float("nan"), 0)
