@@ -84,6 +84,11 @@ def _finite_within(values, low: float, high: float) -> np.ndarray:
     return x
 
 
+def _resampled_means(x: np.ndarray, rng: np.random.Generator, resamples: int) -> np.ndarray:
+    """[resamples]: the means of `resamples` draws of len(x) values from x, with replacement."""
+    return x[rng.integers(0, len(x), size=(resamples, len(x)))].mean(axis=1)
+
+
 def bootstrap_ci(
     values,
     low: float = -math.inf,
@@ -108,9 +113,8 @@ def bootstrap_ci(
     if n == 1:
         return Summary(mean, -math.inf, math.inf, 1)
     rng = np.random.default_rng(seed)
-    means = x[rng.integers(0, n, size=(resamples, n))].mean(axis=1)
     alpha = (1.0 - confidence) / 2.0
-    lo, hi = np.quantile(means, [alpha, 1.0 - alpha])
+    lo, hi = np.quantile(_resampled_means(x, rng, resamples), [alpha, 1.0 - alpha])
     return Summary(mean, float(max(lo, x.min())), float(min(hi, x.max())), n)
 
 
@@ -137,8 +141,7 @@ def difference_ci(
     if n == 1:
         return Summary(diff, -math.inf, math.inf, 1)
     rng = np.random.default_rng(seed)
-    means_a = a[rng.integers(0, len(a), size=(resamples, len(a)))].mean(axis=1)
-    means_b = b[rng.integers(0, len(b), size=(resamples, len(b)))].mean(axis=1)
+    means_a, means_b = _resampled_means(a, rng, resamples), _resampled_means(b, rng, resamples)
     alpha = (1.0 - confidence) / 2.0
     lo, hi = np.quantile(means_b - means_a, [alpha, 1.0 - alpha])
     return Summary(diff, float(max(lo, b.min() - a.max())), float(min(hi, b.max() - a.min())), n)

@@ -125,6 +125,11 @@ def _read_pairs(path: Path, x: str, y: str) -> np.ndarray:
         records = read_jsonl(path, required=(x, y))
     except RunError as exc:
         raise ReportError(str(exc)) from None
+    return _pairs(records, path, x, y)
+
+
+def _pairs(records: list[dict[str, Any]], path: Path, x: str, y: str) -> np.ndarray:
+    """[records, 2]: (x, y) of records already read from `path`, sorted by x."""
     pairs = []
     for k, rec in enumerate(records, start=1):
         try:
@@ -176,17 +181,15 @@ def _load_run(algorithm: str, preset_dir: Path, seed: int, path: Path) -> Run:
     final = _validate_final(final_path, _read_json(final_path, FINAL_FORMAT)) if final_path.exists() else None
     returns = _read_returns(path)
     run = Run(algorithm, preset, seed, path, meta, scenario, returns, final)
-    run.curve = _read_pairs(path / "eval.jsonl", "env_step", "accuracy_mean")  # (env step, accuracy)
-    clock = [float(r["wall_s"]) for r in _eval_records(path) if isinstance(r.get("wall_s"), (int, float))]
-    run.wall_seconds = max(clock) if clock else None
-    return run
-
-
-def _eval_records(path: Path) -> list[dict[str, Any]]:
+    evals = path / "eval.jsonl"
     try:
-        return read_jsonl(path / "eval.jsonl")
+        records = read_jsonl(evals, required=("env_step", "accuracy_mean"))
     except RunError as exc:
         raise ReportError(str(exc)) from None
+    run.curve = _pairs(records, evals, "env_step", "accuracy_mean")  # (env step, accuracy)
+    clock = [float(r["wall_s"]) for r in records if isinstance(r.get("wall_s"), (int, float))]
+    run.wall_seconds = max(clock) if clock else None
+    return run
 
 
 def _read_returns(path: Path) -> np.ndarray:

@@ -67,10 +67,6 @@ class TransitionBatch:
     extras: dict[str, torch.Tensor]  # the kept extras and their next_ copies, by name
 
 
-GENERIC = ("obs", "state", "actions", "reward", "next_obs", "next_state", "terminated", "truncated", "steps")
-"""The fields every transition has; the others are extras."""
-
-
 @dataclasses.dataclass(frozen=True)
 class Fields:
     """Which stored fields come from where, for a set of kept extras."""
@@ -105,10 +101,21 @@ def _narrow(t: torch.Tensor) -> torch.Tensor:
     return t
 
 
+def _extras_layout(spec: EnvSpec, extras: Sequence[str]) -> dict[str, tuple[tuple[int, ...], torch.dtype]]:
+    """The stored fields of the kept extras: each one, and its next_ copy where it has one."""
+    layout = {}
+    for name in extras:
+        extra = EXTRAS[name]
+        layout[name] = (extra.sizes(spec.n_agents), extra.dtype)
+        if extra.kind == "state" and extra.next:
+            layout[f"next_{name}"] = layout[name]
+    return layout
+
+
 def _layout(spec: EnvSpec, extras: Sequence[str]) -> dict[str, tuple[tuple[int, ...], torch.dtype]]:
     n, o, s, a = spec.n_agents, spec.obs_dim, spec.state_dim, spec.act_dim
     f, b = torch.float32, torch.bool
-    layout = {
+    return {
         "obs": ((n, o), f),
         "state": ((s,), f),
         "actions": ((n, a), f),
@@ -118,13 +125,8 @@ def _layout(spec: EnvSpec, extras: Sequence[str]) -> dict[str, tuple[tuple[int, 
         "terminated": ((), b),
         "truncated": ((), b),
         "steps": ((), torch.long),
+        **_extras_layout(spec, extras),
     }
-    for name in extras:
-        extra = EXTRAS[name]
-        layout[name] = (extra.sizes(n), extra.dtype)
-        if extra.kind == "state" and extra.next:
-            layout[f"next_{name}"] = layout[name]
-    return layout
 
 
 def transition_fields(
@@ -234,6 +236,7 @@ class ReplayBuffer:
         self.spec, self.capacity, self.device = spec, capacity, torch.device(device)
         self.extras = tuple(extras)
         self.layout = _layout(spec, self.extras)
+        self.extra_fields = tuple(_extras_layout(spec, self.extras))  # in TransitionBatch.extras
         self.shared_next = Fields.of(self.extras).shared_next
         self.storage = {
             name: torch.zeros((capacity, *shape), dtype=dtype, device=self.device)
@@ -281,7 +284,7 @@ class ReplayBuffer:
     def gather(self, index: torch.Tensor) -> TransitionBatch:
         """The rows `index` [b] as a batch."""
         rows = {name: t[index] for name, t in self.storage.items()}
-        extras = {name: rows.pop(name) for name in list(rows) if name not in GENERIC}
+        extras = {name: rows.pop(name) for name in self.extra_fields}
         return TransitionBatch(**rows, index=index, extras=extras)
 
     def sample(
