@@ -137,6 +137,8 @@ def cmd_train(args: argparse.Namespace) -> int:
     from samarl.experiments.train import train
 
     trainer_overrides = _overrides(args.trainer_overrides)
+    if args.init_from is not None:
+        trainer_overrides["init_from"] = args.init_from
     recorded = _resumed_run(args)
     algo = args.algo or recorded.get("algorithm")
     if algo is None:
@@ -474,6 +476,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--eval-episodes", type=_count, default=None, help="episodes per evaluation (default 20)")
     p.add_argument("--run-dir", help="run directory (default runs/ALGO-PRESET-sSEED)")
     p.add_argument("--resume", action="store_true", help="continue from the run directory's last checkpoint")
+    p.add_argument(
+        "--init-from",
+        metavar="RUN",
+        help="start from the trained policy of run directory RUN (samarl, mappo: the same algorithm on a "
+        "scenario with the same observation size, any team size; the critic starts fresh)",
+    )
     p.add_argument(
         "--algo-set",
         dest="algo_overrides",

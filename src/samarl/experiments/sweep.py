@@ -242,6 +242,16 @@ def plan_runs(grid: Grid, sweep_dir: str | os.PathLike, *, device: str = "cpu") 
         except ValidationError as exc:
             problems.append(format_validation_error(f"trainer settings for {algo}", exc, TrainerConfig))
             continue
+        init_from = trainer_set.get("init_from")
+        if init_from is not None and not hasattr(cls, "warm_start"):
+            problems.append(f"init_from: {algo} cannot start from a trained policy (the on-policy algorithms can)")
+        elif isinstance(init_from, str):
+            try:
+                init_from.format(algo=algo, preset=algo, seed=0)
+            except (KeyError, IndexError, ValueError) as exc:
+                problems.append(
+                    f"init_from {init_from!r} for {algo}: {exc!r}; it may name {{algo}}, {{preset}} and {{seed}}"
+                )
         # train() starts an algorithm that learns from its own samples without warm-up; a
         # warm-up given for it would fail at its first step.
         on_policy = not issubclass(cls, OffPolicyAlgorithm) and not issubclass(cls, SelfCollecting)
@@ -269,7 +279,7 @@ def plan_runs(grid: Grid, sweep_dir: str | os.PathLike, *, device: str = "cpu") 
             eval_episodes=grid.eval_episodes,
             scenario_set=dict(grid.scenario_set),
             algo_set=per_algo[algo][0],
-            trainer_set=per_algo[algo][1],
+            trainer_set=run_trainer_set(per_algo[algo][1], algo, preset, seed),
             device=device,
             cpus=per_algo[algo][2],
         )
@@ -277,6 +287,14 @@ def plan_runs(grid: Grid, sweep_dir: str | os.PathLike, *, device: str = "cpu") 
         for preset in presets
         for seed in grid.seeds
     ]
+
+
+def run_trainer_set(trainer_set: dict[str, Any], algo: str, preset: str, seed: int) -> dict[str, Any]:
+    """One run's trainer settings: `init_from` may name the run to start from with {algo}, {preset}
+    and {seed} (`"runs/learning/{algo}/12v4-calm/seed{seed}"`: each seed from the same seed's run)."""
+    if isinstance(trainer_set.get("init_from"), str):
+        return {**trainer_set, "init_from": trainer_set["init_from"].format(algo=algo, preset=preset, seed=seed)}
+    return trainer_set
 
 
 def completed_env_steps(run_dir: str | os.PathLike) -> int | None:

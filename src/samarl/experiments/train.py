@@ -23,12 +23,19 @@ from pydantic import ValidationError
 
 from samarl.algos.core.base import OffPolicyAlgorithm
 from samarl.algos.core.trainer import Trainer, TrainerConfig
-from samarl.algos.registry import algorithm_class, algorithm_config, make_algorithm
+from samarl.algos.registry import ALGORITHMS, algorithm_class, algorithm_config, make_algorithm
 from samarl.env.config import ConfigError, dotted_to_nested, format_validation_error
 from samarl.env.factory import resolve_config
 from samarl.env.tracking_env import TrackingEnv
 from samarl.experiments.evaluate import run_episodes
-from samarl.experiments.runs import SCENARIO_JSON, read_json, read_run_json, read_scenario, write_json_atomic
+from samarl.experiments.runs import (
+    SCENARIO_JSON,
+    load_policy,
+    read_json,
+    read_run_json,
+    read_scenario,
+    write_json_atomic,
+)
 
 EVAL_SEED_OFFSET = 1_000_000
 """Evaluation worlds are drawn from seeds far from every training seed (disjoint by construction)."""
@@ -108,6 +115,23 @@ def resumed_algorithm_settings(
     return recorded
 
 
+def warm_start(algo, source_dir: str | os.PathLike) -> dict[str, Any]:
+    """Start `algo` from the trained policy of the run in `source_dir` (`OnPolicyAlgorithm.warm_start`:
+    the same algorithm on a scenario with the same observation and action sizes, any team size).
+    Returns what run.json records of it: the run, its preset and the env steps of its checkpoint."""
+    if not hasattr(algo, "warm_start"):
+        raise ConfigError(
+            f"init_from: {algo.name} cannot start from a trained policy; the on-policy algorithms "
+            f"({', '.join(sorted(n for n in ALGORITHMS if hasattr(algorithm_class(n), 'warm_start')))}) can"
+        )
+    source, env_steps = load_policy(source_dir)
+    try:
+        algo.warm_start(source)
+    except ValueError as exc:
+        raise ConfigError(f"init_from {source_dir}: {exc}") from None
+    return {"run": str(source_dir), "preset": read_run_json(source_dir).get("preset"), "env_steps": env_steps}
+
+
 def train(
     algorithm: str,
     preset: str = "4v2-calm",
@@ -185,13 +209,16 @@ def train(
             )
         except ValidationError as exc:
             raise ConfigError(format_validation_error("trainer settings", exc, TrainerConfig)) from None
+        metadata = {"preset": preset, "device": device}
+        if trainer_cfg.init_from is not None:
+            metadata["init_from"] = warm_start(algo, trainer_cfg.init_from)
         run_dir.mkdir(parents=True, exist_ok=True)
         write_json_atomic(run_dir / "scenario.json", cfg.model_dump(mode="json"))
-        trainer = Trainer(trainer_cfg, algo, env, evaluate, metadata={"preset": preset, "device": device})
+        trainer = Trainer(trainer_cfg, algo, env, evaluate, metadata=metadata)
     try:
         return trainer.train()
     finally:
         trainer.close()
 
 
-__all__ = ["train", "check_resumable", "tracking_evaluator", "EVAL_SEED_OFFSET", "TRACKING_ALGO_DEFAULTS"]
+__all__ = ["train", "warm_start", "check_resumable", "tracking_evaluator", "EVAL_SEED_OFFSET", "TRACKING_ALGO_DEFAULTS"]

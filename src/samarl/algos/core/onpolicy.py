@@ -84,6 +84,12 @@ class OnPolicyConfig(StrictModel):
     value_clip_eps: float | None = Field(
         None, gt=0.0, description="clipped value loss (MAPPO); None: plain squared error"
     )
+    critic_warmup_updates: int = Field(
+        0,
+        ge=0,
+        description="the first updates of a run train the critic alone, the actor held (for a "
+        "warm-started policy: its critic learns the policy's values before the policy moves)",
+    )
 
 
 # ---------------------------------------------------------------------------- the policy
@@ -433,6 +439,36 @@ class OnPolicyAlgorithm(AlgorithmBase, abc.ABC):
                 for group in optim.param_groups:
                     group["lr"] = lr * scale
 
+    # ------------------------------------------------------------------------ warm start
+
+    @torch.no_grad()
+    def warm_start(self, source: "OnPolicyAlgorithm") -> None:
+        """Start from `source`'s trained policy: its actor and observation statistics, on a scenario of
+        any team size with the same observation and action sizes (the observation is the agent's own,
+        docs/environment.md). The actor reads [norm(o_i), e_i], whose one-hot e_i has one column per
+        agent: agent i takes the columns of the source's agent i mod N_source, so every agent starts
+        as the source acts on its own observation (a 12v4 policy on 48v16: four copies of the team).
+        The critic starts fresh: it reads the global state, whose size grows with the team."""
+        if source.name != self.name:
+            raise ValueError(f"a {self.name} run cannot start from a {source.name} policy")
+        ours, theirs = self.spec, source.spec
+        if (ours.obs_dim, ours.act_dim) != (theirs.obs_dim, theirs.act_dim):
+            raise ValueError(
+                f"the policy to start from reads {theirs.obs_dim} observation and writes {theirs.act_dim} action "
+                f"values per agent, this scenario {ours.obs_dim} and {ours.act_dim}: they must be equal"
+            )
+        o, n = ours.obs_dim, ours.n_agents
+        ids = o + torch.arange(n) % theirs.n_agents  # the source's id column of every agent
+        params = dict(source.actor.state_dict())
+        for key, value in self.actor.state_dict().items():
+            given = params[key]
+            if given.shape != value.shape:  # the first layer: columns [o_i, e_i]
+                if given.shape[-1] != o + theirs.n_agents or value.shape[-1] != o + n:
+                    raise ValueError(f"actor parameter {key!r}: {tuple(given.shape)} cannot start {tuple(value.shape)}")
+                given = torch.cat([given[..., :o], given[..., ids]], dim=-1)
+            value.copy_(given)
+        self.obs_norm.load_state_dict(source.obs_norm.state_dict())
+
     # ------------------------------------------------------------------------ learning
 
     def denormalized(self, values: torch.Tensor) -> torch.Tensor:
@@ -509,7 +545,10 @@ class OnPolicyAlgorithm(AlgorithmBase, abc.ABC):
                     c.clip_eps,
                     c.entropy_coef,
                 )
-                actor_grad = optimizer_step(self.actor_optim, actor_loss, self.actor.parameters(), c.max_grad_norm)
+                if self.updates >= c.critic_warmup_updates:
+                    actor_grad = optimizer_step(self.actor_optim, actor_loss, self.actor.parameters(), c.max_grad_norm)
+                else:  # the critic's warm-up: the actor is held
+                    actor_grad = 0.0
                 values, batch_extras = self.critic_forward(critic_x[rows], None if topology is None else topology[rows])
                 batch = {k: flat[k][idx] for k in ("target", "old_value", "scene") if k in flat}
                 critic_loss, critic_stats = self.critic_loss(

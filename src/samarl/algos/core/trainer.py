@@ -94,6 +94,11 @@ class TrainerConfig(StrictModel):
     run_dir: str = "runs/default"
     progress: bool = True
     torch_threads: int = Field(1, ge=1, description="intra-op CPU threads; small networks run fastest on one")
+    init_from: str | None = Field(
+        None,
+        description="run directory whose trained policy starts this run (on-policy algorithms; "
+        "samarl.experiments.train loads it, the trainer records it)",
+    )
 
 
 # -------------------------------------------------------------------------------- episodes
