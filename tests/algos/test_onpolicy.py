@@ -355,3 +355,47 @@ def test_an_ended_episode_bootstraps_with_the_topology_of_its_last_step_not_the_
             seen += 1
         before = after
     assert seen > 0
+
+
+@pytest.mark.parametrize("name", ALGOS)
+def test_a_warm_start_acts_as_the_source_with_agent_i_as_agent_i_mod_n(name):
+    source, _ = filled(name)  # its observation statistics are no longer the initial ones
+    source.update()
+    bigger = dataclasses.replace(SPEC, n_agents=7, state_dim=23)
+    algo = make_algorithm(name, bigger, SMALL_OF[name], seed=1)
+    algo.warm_start(source)
+    obs = torch.randn(5, 7, 6)
+    ours = algo.act(obs, None, deterministic=True)
+    for i in range(7):  # agent i's row, given to the source's agent i mod 3
+        rows = torch.zeros(5, 3, 6)
+        rows[:, i % 3] = obs[:, i]
+        assert torch.allclose(ours[:, i], source.act(rows, None, deterministic=True)[:, i % 3], atol=1e-6)
+    assert torch.equal(algo.actor.log_std, source.actor.log_std)
+    fresh = make_algorithm(name, bigger, SMALL_OF[name], seed=1)
+    for ours_p, fresh_p in zip(algo.critic.parameters(), fresh.critic.parameters()):
+        assert torch.equal(ours_p, fresh_p)  # the critic starts fresh
+
+
+def test_a_warm_start_refuses_another_algorithm_or_observation_size():
+    source = make_algorithm("mappo", SPEC, SMALL)
+    with pytest.raises(ValueError, match="cannot start from a mappo policy"):
+        make_algorithm("samarl", SPEC, SAMARL_SMALL).warm_start(source)
+    other = dataclasses.replace(SPEC, obs_dim=7)
+    with pytest.raises(ValueError, match="6 observation .* 7"):
+        make_algorithm("mappo", other, SMALL).warm_start(source)
+
+
+@pytest.mark.parametrize("name", ALGOS)
+def test_the_critic_warm_up_holds_the_actor_and_trains_the_critic(name):
+    algo, _ = filled(name, overrides={**SMALL_OF[name], "critic_warmup_updates": 2})
+    env = SyntheticEnv(SPEC, num_envs=4, seed=0)
+    actor = [p.clone() for p in algo.actor.parameters()]
+    critic = [p.clone() for p in algo.critic.parameters()]
+    algo.update()
+    collect(algo, env, 8)
+    algo.update()
+    assert all(torch.equal(a, b) for a, b in zip(actor, algo.actor.parameters()))
+    assert not all(torch.equal(a, b) for a, b in zip(critic, algo.critic.parameters()))
+    collect(algo, env, 8)
+    algo.update()  # the third update moves the actor
+    assert not all(torch.equal(a, b) for a, b in zip(actor, algo.actor.parameters()))
