@@ -233,13 +233,22 @@ def cmd_eval(args: argparse.Namespace) -> int:
                 "samarl eval needs RUN, a run directory with checkpoint.pt "
                 "(or --policy scripted|random with --preset and --out)"
             )
-        if args.preset or args.overrides or args.out:
+        if args.preset:  # the run's policy on another scenario, written to a directory of its own
+            if args.out is None:
+                raise ConfigError(
+                    f"RUN with --preset {args.preset} evaluates the run's policy on another scenario: give --out DIR"
+                )
+            cfg = resolve_config(args.preset, _overrides(args.overrides))
+            record = final_eval.evaluate_transfer(args.run, args.out, cfg, seed=args.seed, **options)
+            out = args.out
+        elif args.overrides or args.out:
             raise ConfigError(
-                "--preset, --set and --out are for --policy scripted|random: a trained policy is "
-                "evaluated on its run's scenario.json and written into RUN"
+                "--set and --out go with --preset (the run's policy on another scenario) or with --policy "
+                "scripted|random: a trained policy is evaluated on its run's scenario.json and written into RUN"
             )
-        record = final_eval.evaluate_run(args.run, seed=args.seed, **options)
-        out = args.run
+        else:
+            record = final_eval.evaluate_run(args.run, seed=args.seed, **options)
+            out = args.run
     else:
         if args.out is None:
             raise ConfigError(f"--policy {args.policy} writes a directory of its own: give --out DIR")
@@ -352,15 +361,19 @@ def _add_pipeline_commands(sub: "argparse._SubParsersAction[argparse.ArgumentPar
         default="checkpoint",
         help="checkpoint: RUN's trained policy; scripted or random: a baseline written to --out",
     )
-    p.add_argument("--preset", help="scenario of a baseline without RUN (default 4v2-calm)")
+    p.add_argument(
+        "--preset",
+        help="scenario of a baseline without RUN (default 4v2-calm), or another scenario for RUN's policy "
+        "(the same observation size, any team size; no further training; with --out)",
+    )
     p.add_argument(
         "--set",
         dest="overrides",
         action="append",
         metavar="KEY=VALUE",
-        help="override a scenario field of a baseline without RUN (repeatable)",
+        help="override a field of the --preset scenario (repeatable)",
     )
-    p.add_argument("--out", help="directory a baseline's evaluation is written to")
+    p.add_argument("--out", help="directory a baseline's, or RUN's policy's on --preset, evaluation is written to")
     p.add_argument("--device", default="cpu")
     p.add_argument("--threads", type=_count, default=1, help="torch CPU threads")
     p.set_defaults(func=cmd_eval)

@@ -5,10 +5,12 @@ import json
 import pytest
 import torch
 
+from samarl.cli import main
 from samarl.env.config import ConfigError
 from samarl.experiments.runs import load_policy
 from samarl.experiments.sweep import plan_runs
 from samarl.experiments.train import train
+from samarl.viz import figures
 
 from tiny_runs import TINY, tiny_grid
 
@@ -64,3 +66,18 @@ def test_a_grid_names_each_seeds_source_run_and_refuses_unknown_placeholders(tmp
         plan_runs(tiny_grid(trainer_set={"init_from": "runs/{scale}/seed{seed}"}), tmp_path)
     with pytest.raises(ConfigError, match="init_from: maddpg cannot start from a trained policy"):
         plan_runs(tiny_grid(algos=["maddpg"], algo_set={}, trainer_set={"init_from": "x"}), tmp_path)
+
+
+def test_a_runs_policy_is_evaluated_on_a_larger_team_without_training(trained_run, tmp_path, capsys):
+    out = tmp_path / "zero-shot"
+    args = ["eval", str(trained_run), "--preset", "6v3-calm", "--set", "episode.max_steps=20", "--episodes", "2"]
+    assert main(args) == 2
+    assert "evaluates the run's policy on another scenario: give --out DIR" in capsys.readouterr().err
+    assert main(args + ["--out", str(out), "--no-trajectories"]) == 0
+    record = json.loads((out / "eval_final.json").read_text())
+    assert (record["policy"], record["scenario"], record["episodes"]) == ("mappo@4v2-calm", "6v3-calm", 2)
+    assert record["checkpoint_env_steps"] == 200 and record["seed"] == 2_000_000
+    assert json.loads((out / "scenario.json").read_text())["name"] == "6v3-calm"
+    assert figures.label("mappo@4v2-calm") == "MAPPO (4v2-calm policy)"
+    assert main(["eval", str(trained_run), "--set", "episode.max_steps=20"]) == 2
+    assert "--set and --out go with --preset" in capsys.readouterr().err

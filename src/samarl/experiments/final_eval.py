@@ -28,6 +28,7 @@ import torch
 from tqdm import tqdm
 
 from samarl.algos.core.seeding import derive_seed
+from samarl.algos.registry import make_algorithm
 from samarl.env.config import ConfigError, ScenarioConfig
 from samarl.env.scripted import ScriptedController, uniform_random_policy
 from samarl.env.tracking_env import TrackingEnv
@@ -42,6 +43,7 @@ from samarl.experiments.runs import (
     load_policy,
     read_json,
     read_npz,
+    read_run_json,
     read_scenario,
     training_seed,
     write_json_atomic,
@@ -201,6 +203,64 @@ def evaluate_run(
     )
 
 
+TRANSFER_SEPARATOR = "@"
+"""A transferred policy's name: ALGO@PRESET, the algorithm and the preset it was trained on."""
+
+
+def evaluate_transfer(
+    run_dir: str | os.PathLike,
+    out_dir: str | os.PathLike,
+    cfg: ScenarioConfig,
+    *,
+    episodes: int = DEFAULT_EPISODES,
+    seed: int | None = None,
+    trajectories: bool = True,
+    device: str = "cpu",
+    progress: bool = True,
+) -> dict[str, Any]:
+    """The trained policy of `run_dir` on another scenario `cfg` with the same observation size and
+    any team size, without further training (samarl.experiments.train.warm_start: agent i acts as
+    the run's agent i mod N), written to `out_dir` like a reference (plus scenario.json), under the
+    policy name ALGO@PRESET. Default seed: the final-evaluation worlds of the run's training seed."""
+    from samarl.experiments.train import warm_start
+
+    run_dir, out_dir = Path(run_dir), Path(out_dir)
+    if (out_dir / CHECKPOINT).exists():
+        raise ConfigError(f"{out_dir} is a training run: write the transferred policy's evaluation elsewhere")
+    meta = read_run_json(run_dir)
+    train_seed = training_seed(run_dir)
+    seed = final_eval_seed(train_seed) if seed is None else seed
+    record: dict[str, Any] = {}
+
+    def transferred(env: TrackingEnv) -> Policy:
+        algo = make_algorithm(meta["algorithm"], env.spec, meta["algorithm_config"], device=device, seed=train_seed)
+        record.update(warm_start(algo, run_dir))
+        return lambda obs: algo.act(obs, None, deterministic=True)
+
+    metrics, traj = run_final_episodes(
+        cfg,
+        transferred,
+        episodes=episodes,
+        seed=seed,
+        record=trajectories,
+        device=device,
+        progress=progress,
+        label=f"eval {meta['algorithm']} from {meta.get('preset')}",
+    )
+    out_dir.mkdir(parents=True, exist_ok=True)
+    write_json_atomic(out_dir / SCENARIO_JSON, cfg.model_dump(mode="json"))
+    return _write_evaluation(
+        out_dir,
+        policy=f"{meta['algorithm']}{TRANSFER_SEPARATOR}{record['preset']}",
+        cfg=cfg,
+        episodes=episodes,
+        seed=seed,
+        checkpoint_env_steps=record["env_steps"],
+        metrics=metrics,
+        traj=traj,
+    )
+
+
 def evaluate_baseline(
     policy: str,
     out_dir: str | os.PathLike,
@@ -320,6 +380,7 @@ __all__ = [
     "run_final_episodes",
     "evaluate_run",
     "evaluate_baseline",
+    "evaluate_transfer",
     "metric_arrays",
     "ensure_trajectories",
     "write_episode_replay",

@@ -49,6 +49,9 @@ _REFERENCE_COLORS = {"scripted": "0.15", "random": "0.6"}
 
 def label(name: str) -> str:
     """Display name of an algorithm or a reference policy."""
+    algo, at, preset = name.partition("@")  # a policy trained on another scenario, ALGO@PRESET
+    if at and algo in ALGORITHM_LABELS:
+        return f"{ALGORITHM_LABELS[algo]} ({preset} policy)"
     return ALGORITHM_LABELS.get(name) or REFERENCE_LABELS.get(name) or name
 
 
