@@ -203,6 +203,46 @@ def evaluate_run(
     )
 
 
+def _evaluate_into(
+    out_dir: Path,
+    cfg: ScenarioConfig,
+    make_policy: PolicyFactory,
+    *,
+    policy: str,
+    checkpoint_env_steps: int,
+    episodes: int,
+    seed: int,
+    trajectories: bool,
+    device: str,
+    progress: bool,
+) -> dict[str, Any]:
+    """A policy that is not `out_dir`'s own run evaluated on `cfg` and written there, scenario.json beside."""
+    if (out_dir / CHECKPOINT).exists():
+        raise ConfigError(f"{out_dir} is a training run: write the {policy} evaluation to a directory of its own")
+    metrics, traj = run_final_episodes(
+        cfg,
+        make_policy,
+        episodes=episodes,
+        seed=seed,
+        record=trajectories,
+        device=device,
+        progress=progress,
+        label=f"eval {policy}",
+    )
+    out_dir.mkdir(parents=True, exist_ok=True)
+    write_json_atomic(out_dir / SCENARIO_JSON, cfg.model_dump(mode="json"))
+    return _write_evaluation(
+        out_dir,
+        policy=policy,
+        cfg=cfg,
+        episodes=episodes,
+        seed=seed,
+        checkpoint_env_steps=checkpoint_env_steps,
+        metrics=metrics,
+        traj=traj,
+    )
+
+
 TRANSFER_SEPARATOR = "@"
 """A transferred policy's name: ALGO@PRESET, the algorithm and the preset it was trained on."""
 
@@ -224,40 +264,22 @@ def evaluate_transfer(
     policy name ALGO@PRESET. Default seed: the final-evaluation worlds of the run's training seed."""
     from samarl.experiments.train import warm_start
 
-    run_dir, out_dir = Path(run_dir), Path(out_dir)
-    if (out_dir / CHECKPOINT).exists():
-        raise ConfigError(f"{out_dir} is a training run: write the transferred policy's evaluation elsewhere")
     meta = read_run_json(run_dir)
     train_seed = training_seed(run_dir)
-    seed = final_eval_seed(train_seed) if seed is None else seed
-    record: dict[str, Any] = {}
-
-    def transferred(env: TrackingEnv) -> Policy:
-        algo = make_algorithm(meta["algorithm"], env.spec, meta["algorithm_config"], device=device, seed=train_seed)
-        record.update(warm_start(algo, run_dir))
-        return lambda obs: algo.act(obs, None, deterministic=True)
-
-    metrics, traj = run_final_episodes(
+    spec = TrackingEnv(cfg, num_envs=1, device=device).spec
+    algo = make_algorithm(meta["algorithm"], spec, meta["algorithm_config"], device=device, seed=train_seed)
+    source = warm_start(algo, run_dir)
+    return _evaluate_into(
+        Path(out_dir),
         cfg,
-        transferred,
+        lambda env: lambda obs: algo.act(obs, None, deterministic=True),
+        policy=f"{algo.name}{TRANSFER_SEPARATOR}{source['preset']}",
+        checkpoint_env_steps=source["env_steps"],
         episodes=episodes,
-        seed=seed,
-        record=trajectories,
+        seed=final_eval_seed(train_seed) if seed is None else seed,
+        trajectories=trajectories,
         device=device,
         progress=progress,
-        label=f"eval {meta['algorithm']} from {meta.get('preset')}",
-    )
-    out_dir.mkdir(parents=True, exist_ok=True)
-    write_json_atomic(out_dir / SCENARIO_JSON, cfg.model_dump(mode="json"))
-    return _write_evaluation(
-        out_dir,
-        policy=f"{meta['algorithm']}{TRANSFER_SEPARATOR}{record['preset']}",
-        cfg=cfg,
-        episodes=episodes,
-        seed=seed,
-        checkpoint_env_steps=record["env_steps"],
-        metrics=metrics,
-        traj=traj,
     )
 
 
@@ -274,31 +296,17 @@ def evaluate_baseline(
 ) -> dict[str, Any]:
     """A reference controller on `cfg`, written like a run's final evaluation (plus scenario.json).
     The default seed gives the worlds of the final evaluation of training seed 0."""
-    out_dir = Path(out_dir)
-    if (out_dir / CHECKPOINT).exists():
-        raise ConfigError(f"{out_dir} is a training run: write the {policy} baseline to a directory of its own")
-    make_policy = baseline_policy(policy, seed)
-    metrics, traj = run_final_episodes(
+    return _evaluate_into(
+        Path(out_dir),
         cfg,
-        make_policy,
+        baseline_policy(policy, seed),
+        policy=policy,
+        checkpoint_env_steps=0,
         episodes=episodes,
         seed=seed,
-        record=trajectories,
+        trajectories=trajectories,
         device=device,
         progress=progress,
-        label=f"eval {policy}",
-    )
-    out_dir.mkdir(parents=True, exist_ok=True)
-    write_json_atomic(out_dir / SCENARIO_JSON, cfg.model_dump(mode="json"))
-    return _write_evaluation(
-        out_dir,
-        policy=policy,
-        cfg=cfg,
-        episodes=episodes,
-        seed=seed,
-        checkpoint_env_steps=0,
-        metrics=metrics,
-        traj=traj,
     )
 
 
