@@ -358,12 +358,14 @@ def test_an_ended_episode_bootstraps_with_the_topology_of_its_last_step_not_the_
 
 
 @pytest.mark.parametrize("name", ALGOS)
-def test_a_warm_start_acts_as_the_source_with_agent_i_as_agent_i_mod_n(name):
+def test_a_warm_start_acts_as_the_source_with_agent_i_as_agent_i_mod_n(name, deviceless_tensors):
     source, _ = filled(name)  # its observation statistics are no longer the initial ones
     source.update()
     bigger = dataclasses.replace(SPEC, n_agents=7, state_dim=23)
     algo = make_algorithm(name, bigger, SMALL_OF[name], seed=1)
-    algo.warm_start(source)
+    with deviceless_tensors() as mode:
+        algo.warm_start(source)
+    assert not mode.found, sorted(mode.found)
     obs = torch.randn(5, 7, 6)
     ours = algo.act(obs, None, deterministic=True)
     for i in range(7):  # agent i's row, given to the source's agent i mod 3

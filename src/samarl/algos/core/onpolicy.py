@@ -458,13 +458,13 @@ class OnPolicyAlgorithm(AlgorithmBase, abc.ABC):
                 f"values per agent, this scenario {ours.obs_dim} and {ours.act_dim}: they must be equal"
             )
         o, n = ours.obs_dim, ours.n_agents
-        ids = o + torch.arange(n) % theirs.n_agents  # the source's id column of every agent
         params = dict(source.actor.state_dict())
         for key, value in self.actor.state_dict().items():
             given = params[key]
             if given.shape != value.shape:  # the first layer: columns [o_i, e_i]
                 if given.shape[-1] != o + theirs.n_agents or value.shape[-1] != o + n:
                     raise ValueError(f"actor parameter {key!r}: {tuple(given.shape)} cannot start {tuple(value.shape)}")
+                ids = o + torch.arange(n, device=given.device) % theirs.n_agents  # each agent's source id column
                 given = torch.cat([given[..., :o], given[..., ids]], dim=-1)
             value.copy_(given)
         self.obs_norm.load_state_dict(source.obs_norm.state_dict())
