@@ -1,0 +1,81 @@
+"""What an episode's collisions are: AUV-AUV, obstacle, seafloor or wall (the surface included).
+
+The metric `collisions` counts AUV-steps with any collision (docs/environment.md: Metrics); the
+step's `info["collisions"]` holds each cause apart. This module runs a policy for one episode in
+each of E worlds, as the final evaluation does, and sums every cause per episode (mean over the
+worlds):
+
+    python -m samarl.diagnostics.collision_causes --policy scripted --preset 48v16-calm
+    python -m samarl.diagnostics.collision_causes --run RUN --preset 48v16-calm \\
+        --set "episode.target_distance_m=[100,300]"
+
+With --run, the run's trained policy acts (on another preset through the warm start's agent
+mapping, `samarl eval RUN --preset`). This is a diagnostic (docs/results/README.md, "Past the
+paper's scale"); nothing in training uses it.
+"""
+
+from __future__ import annotations
+
+import argparse
+from typing import Any
+
+import torch
+
+from samarl.algos.registry import make_algorithm
+from samarl.env.config import parse_cli_override
+from samarl.env.factory import resolve_config
+from samarl.env.tracking_env import TrackingEnv
+from samarl.experiments.evaluate import Policy
+from samarl.experiments.final_eval import FINAL_EVAL_SEED_OFFSET, baseline_policy
+from samarl.experiments.runs import read_run_json, training_seed
+
+CAUSES = ("auv", "obstacle", "seafloor", "wall", "any")
+
+
+def run_policy(run_dir: str, env: TrackingEnv) -> Policy:
+    """The deterministic policy of `run_dir` for the team of `env` (its own, or through the warm start)."""
+    from samarl.experiments.train import warm_start
+
+    meta = read_run_json(run_dir)
+    algo = make_algorithm(meta["algorithm"], env.spec, meta["algorithm_config"], seed=training_seed(run_dir))
+    warm_start(algo, run_dir)
+    return lambda obs: algo.act(obs, None, deterministic=True)
+
+
+@torch.no_grad()
+def collision_causes(env: TrackingEnv, policy: Policy, seed: int) -> dict[str, float]:
+    """AUV-steps with a collision of each cause in one episode, mean over the env's worlds."""
+    result = env.reset(seed=seed)
+    sums = dict.fromkeys(CAUSES, 0.0)
+    for _ in range(env.cfg.episode.max_steps):
+        result = env.step(policy(result.obs))
+        for cause in CAUSES:
+            sums[cause] += float(result.info["collisions"][cause].float().sum()) / env.num_envs
+    return sums
+
+
+def main(argv: list[str] | None = None) -> dict[str, Any]:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--run", help="run directory whose trained policy acts")
+    parser.add_argument("--policy", choices=("scripted", "random"), help="a reference controller instead")
+    parser.add_argument("--preset", default="4v2-calm")
+    parser.add_argument("--set", dest="overrides", action="append", metavar="KEY=VALUE", default=[])
+    parser.add_argument("--episodes", type=int, default=20)
+    parser.add_argument("--seed", type=int, default=FINAL_EVAL_SEED_OFFSET)
+    args = parser.parse_args(argv)
+    if (args.run is None) == (args.policy is None):
+        parser.error("give exactly one of --run RUN and --policy scripted|random")
+    torch.set_num_threads(1)
+    cfg = resolve_config(args.preset, dict(parse_cli_override(text) for text in args.overrides))
+    env = TrackingEnv(cfg, num_envs=args.episodes, seed=args.seed)
+    policy = run_policy(args.run, env) if args.run else baseline_policy(args.policy, args.seed)(env)
+    sums = collision_causes(env, policy, args.seed)
+    print(
+        f"{args.run or args.policy} on {cfg.name} {args.overrides or ''}, {args.episodes} episodes, seed {args.seed}:"
+    )
+    print("  AUV-steps with a collision per episode: " + ", ".join(f"{k} {v:.1f}" for k, v in sums.items()))
+    return sums
+
+
+if __name__ == "__main__":
+    main()
