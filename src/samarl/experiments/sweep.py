@@ -247,7 +247,7 @@ def plan_runs(grid: Grid, sweep_dir: str | os.PathLike, *, device: str = "cpu") 
             problems.append(f"init_from: {algo} cannot start from a trained policy (the on-policy algorithms can)")
         elif isinstance(init_from, str):
             try:
-                init_from.format(algo=algo, preset=algo, seed=0)
+                init_from.format(algo=algo, preset="PRESET", seed=0)
             except (KeyError, IndexError, ValueError) as exc:
                 problems.append(
                     f"init_from {init_from!r} for {algo}: {exc!r}; it may name {{algo}}, {{preset}} and {{seed}}"
