@@ -21,24 +21,18 @@ from typing import Any
 
 import torch
 
-from samarl.algos.registry import make_algorithm
 from samarl.env.config import parse_cli_override
 from samarl.env.factory import resolve_config
 from samarl.env.tracking_env import TrackingEnv
 from samarl.experiments.evaluate import Policy
-from samarl.experiments.final_eval import FINAL_EVAL_SEED_OFFSET, baseline_policy
-from samarl.experiments.runs import read_run_json, training_seed
+from samarl.experiments.final_eval import FINAL_EVAL_SEED_OFFSET, baseline_policy, transferred_algorithm
 
 CAUSES = ("auv", "obstacle", "seafloor", "wall", "any")
 
 
 def run_policy(run_dir: str, env: TrackingEnv) -> Policy:
     """The deterministic policy of `run_dir` for the team of `env` (its own, or through the warm start)."""
-    from samarl.experiments.train import warm_start
-
-    meta = read_run_json(run_dir)
-    algo = make_algorithm(meta["algorithm"], env.spec, meta["algorithm_config"], seed=training_seed(run_dir))
-    warm_start(algo, run_dir)
+    algo, _ = transferred_algorithm(run_dir, env.spec)
     return lambda obs: algo.act(obs, None, deterministic=True)
 
 

@@ -31,6 +31,7 @@ from samarl.algos.core.seeding import derive_seed
 from samarl.algos.registry import make_algorithm
 from samarl.env.config import ConfigError, ScenarioConfig
 from samarl.env.scripted import ScriptedController, uniform_random_policy
+from samarl.env.spec import EnvSpec
 from samarl.env.tracking_env import TrackingEnv
 from samarl.experiments.evaluate import RECORDED, Policy, run_episodes
 from samarl.experiments.runs import (
@@ -247,6 +248,16 @@ TRANSFER_SEPARATOR = "@"
 """A transferred policy's name: ALGO@PRESET, the algorithm and the preset it was trained on."""
 
 
+def transferred_algorithm(run_dir: str | os.PathLike, spec: EnvSpec, device: str = "cpu") -> tuple[Any, dict[str, Any]]:
+    """The algorithm of `run_dir` built for `spec` (any team size) and started from the run's
+    trained policy (samarl.experiments.train.warm_start), and what warm_start records of the run."""
+    from samarl.experiments.train import warm_start
+
+    meta = read_run_json(run_dir)
+    algo = make_algorithm(meta["algorithm"], spec, meta["algorithm_config"], device=device, seed=training_seed(run_dir))
+    return algo, warm_start(algo, run_dir)
+
+
 def evaluate_transfer(
     run_dir: str | os.PathLike,
     out_dir: str | os.PathLike,
@@ -262,13 +273,8 @@ def evaluate_transfer(
     any team size, without further training (samarl.experiments.train.warm_start: agent i acts as
     the run's agent i mod N), written to `out_dir` like a reference (plus scenario.json), under the
     policy name ALGO@PRESET. Default seed: the final-evaluation worlds of the run's training seed."""
-    from samarl.experiments.train import warm_start
-
-    meta = read_run_json(run_dir)
+    algo, source = transferred_algorithm(run_dir, TrackingEnv(cfg, num_envs=1, device=device).spec, device)
     train_seed = training_seed(run_dir)
-    spec = TrackingEnv(cfg, num_envs=1, device=device).spec
-    algo = make_algorithm(meta["algorithm"], spec, meta["algorithm_config"], device=device, seed=train_seed)
-    source = warm_start(algo, run_dir)
     return _evaluate_into(
         Path(out_dir),
         cfg,
@@ -389,6 +395,7 @@ __all__ = [
     "evaluate_run",
     "evaluate_baseline",
     "evaluate_transfer",
+    "transferred_algorithm",
     "metric_arrays",
     "ensure_trajectories",
     "write_episode_replay",
