@@ -181,6 +181,40 @@ class RunOutcome:
 
 def plan_runs(grid: Grid, sweep_dir: str | os.PathLike, *, device: str = "cpu") -> list[RunSpec]:
     """The runs of `grid`, every name, seed and setting validated; one ConfigError lists every problem."""
+    problems = _axis_problems(grid)
+    presets = _canonical_presets(grid, problems)
+    per_algo: dict[str, tuple[dict[str, Any], dict[str, Any], int]] = {}
+    for algo in dict.fromkeys(grid.algos):
+        settings = _algo_settings(grid, algo, problems)
+        if settings is not None:
+            per_algo[algo] = settings
+    if problems:
+        raise ConfigError("the sweep grid is not valid (nothing was run):\n  " + "\n  ".join(problems))
+
+    root = Path(sweep_dir).resolve()
+    return [
+        RunSpec(
+            algo=algo,
+            preset=preset,
+            seed=seed,
+            run_dir=str(root / algo / preset / f"seed{seed}"),
+            steps=grid.steps,
+            num_envs=grid.num_envs or algorithm_class(algo).default_num_envs,
+            eval_episodes=grid.eval_episodes,
+            scenario_set=dict(grid.scenario_set),
+            algo_set=per_algo[algo][0],
+            trainer_set=run_trainer_set(per_algo[algo][1], algo, preset, seed),
+            device=device,
+            cpus=per_algo[algo][2],
+        )
+        for algo in grid.algos
+        for preset in presets
+        for seed in grid.seeds
+    ]
+
+
+def _axis_problems(grid: Grid) -> list[str]:
+    """What is wrong with the grid's axes (algorithms, presets, seeds) and its shared settings."""
     problems: list[str] = []
     if not grid.algos:
         problems.append(
@@ -214,8 +248,12 @@ def plan_runs(grid: Grid, sweep_dir: str | os.PathLike, *, device: str = "cpu") 
             f"trainer_set may not set {', '.join(owned)}: the grid sets them (steps, num_envs, "
             f"eval_episodes, seeds, the directory layout)"
         )
+    return problems
 
-    presets: dict[str, str] = {}  # canonical name -> as given
+
+def _canonical_presets(grid: Grid, problems: list[str]) -> dict[str, str]:
+    """The grid's presets, canonical name -> as given; unknown and repeated ones added to `problems`."""
+    presets: dict[str, str] = {}
     for preset in grid.presets:
         try:
             canonical = resolve_config(preset, grid.scenario_set).name
@@ -225,68 +263,48 @@ def plan_runs(grid: Grid, sweep_dir: str | os.PathLike, *, device: str = "cpu") 
         if canonical in presets:
             problems.append(f"presets {presets[canonical]!r} and {preset!r} are the same preset {canonical!r}")
         presets[canonical] = preset
+    return presets
 
-    per_algo: dict[str, tuple[dict[str, Any], dict[str, Any], int]] = {}
-    for algo in dict.fromkeys(grid.algos):
-        overrides = grid.per_algo.get(algo, AlgoOverrides())
-        algo_set = deep_merge(dotted_to_nested(grid.algo_set), dotted_to_nested(overrides.algo_set))
-        trainer_set = {**grid.trainer_set, **overrides.trainer_set}
+
+def _algo_settings(grid: Grid, algo: str, problems: list[str]) -> tuple[dict[str, Any], dict[str, Any], int] | None:
+    """(algorithm settings, trainer settings, CPUs a run takes) of `algo` in the grid, validated;
+    problems added to `problems`, None where the settings cannot be built at all."""
+    overrides = grid.per_algo.get(algo, AlgoOverrides())
+    algo_set = deep_merge(dotted_to_nested(grid.algo_set), dotted_to_nested(overrides.algo_set))
+    trainer_set = {**grid.trainer_set, **overrides.trainer_set}
+    try:
+        cls = algorithm_class(algo)
+        config = algorithm_config(algo, algo_set)
+    except ConfigError as exc:
+        problems.append(str(exc))
+        return None
+    try:
+        TrainerConfig.model_validate(trainer_set)
+    except ValidationError as exc:
+        problems.append(format_validation_error(f"trainer settings for {algo}", exc, TrainerConfig))
+        return None
+    init_from = trainer_set.get("init_from")
+    if init_from is not None and not hasattr(cls, "warm_start"):
+        problems.append(f"init_from: {algo} cannot start from a trained policy (the on-policy algorithms can)")
+    elif isinstance(init_from, str):
         try:
-            cls = algorithm_class(algo)
-            config = algorithm_config(algo, algo_set)
-        except ConfigError as exc:
-            problems.append(str(exc))
-            continue
-        try:
-            TrainerConfig.model_validate(trainer_set)
-        except ValidationError as exc:
-            problems.append(format_validation_error(f"trainer settings for {algo}", exc, TrainerConfig))
-            continue
-        init_from = trainer_set.get("init_from")
-        if init_from is not None and not hasattr(cls, "warm_start"):
-            problems.append(f"init_from: {algo} cannot start from a trained policy (the on-policy algorithms can)")
-        elif isinstance(init_from, str):
-            try:
-                init_from.format(algo=algo, preset="PRESET", seed=0)
-            except (KeyError, IndexError, ValueError) as exc:
-                problems.append(
-                    f"init_from {init_from!r} for {algo}: {exc!r}; it may name {{algo}}, {{preset}} and {{seed}}"
-                )
-        # train() starts an algorithm that learns from its own samples without warm-up; a
-        # warm-up given for it would fail at its first step.
-        on_policy = not issubclass(cls, OffPolicyAlgorithm) and not issubclass(cls, SelfCollecting)
-        if on_policy and trainer_set.get("warmup_steps", 0) > 0:
+            init_from.format(algo=algo, preset="PRESET", seed=0)
+        except (KeyError, IndexError, ValueError) as exc:
             problems.append(
-                f"{algo} learns on-policy and cannot start with random warm-up actions: warmup_steps="
-                f"{trainer_set['warmup_steps']} must be 0 for it (give warm-up to the off-policy "
-                f"algorithms only, in [per_algo.NAME.trainer_set])"
+                f"init_from {init_from!r} for {algo}: {exc!r}; it may name {{algo}}, {{preset}} and {{seed}}"
             )
-        workers = getattr(config, "num_workers", None)
-        cpus = 1 if workers is None else (workers or default_worker_count())
-        per_algo[algo] = (algo_set, trainer_set, cpus)
-    if problems:
-        raise ConfigError("the sweep grid is not valid (nothing was run):\n  " + "\n  ".join(problems))
-
-    root = Path(sweep_dir).resolve()
-    return [
-        RunSpec(
-            algo=algo,
-            preset=preset,
-            seed=seed,
-            run_dir=str(root / algo / preset / f"seed{seed}"),
-            steps=grid.steps,
-            num_envs=grid.num_envs or algorithm_class(algo).default_num_envs,
-            eval_episodes=grid.eval_episodes,
-            scenario_set=dict(grid.scenario_set),
-            algo_set=per_algo[algo][0],
-            trainer_set=run_trainer_set(per_algo[algo][1], algo, preset, seed),
-            device=device,
-            cpus=per_algo[algo][2],
+    # train() starts an algorithm that learns from its own samples without warm-up; a
+    # warm-up given for it would fail at its first step.
+    on_policy = not issubclass(cls, OffPolicyAlgorithm) and not issubclass(cls, SelfCollecting)
+    if on_policy and trainer_set.get("warmup_steps", 0) > 0:
+        problems.append(
+            f"{algo} learns on-policy and cannot start with random warm-up actions: warmup_steps="
+            f"{trainer_set['warmup_steps']} must be 0 for it (give warm-up to the off-policy "
+            f"algorithms only, in [per_algo.NAME.trainer_set])"
         )
-        for algo in grid.algos
-        for preset in presets
-        for seed in grid.seeds
-    ]
+    workers = getattr(config, "num_workers", None)
+    cpus = 1 if workers is None else (workers or default_worker_count())
+    return algo_set, trainer_set, cpus
 
 
 def run_trainer_set(trainer_set: dict[str, Any], algo: str, preset: str, seed: int) -> dict[str, Any]:

@@ -131,96 +131,19 @@ def step_targets(
 
     Written per component on [B, M] (and [B, M, N], [B, M, K]) tensors, with 0/1 float masks.
     """
-    b, m = state.heading.shape
-    dev, dtype = state.pos.device, state.pos.dtype
     pos = channels_first(state.pos, 1)  # [3, B, M]
-    lo, hi = cfg.depth_band_m
-
-    # random_turn: at random intervals, a new heading goal and depth goal.
-    turn_timer = state.turn_timer - dt
-    due = le(turn_timer, 0.0)
-    turn = uniform((b, m), -MAX_RANDOM_TURN_RAD, MAX_RANDOM_TURN_RAD, generator, dev)
-    new_depth = uniform((b, m), lo, hi, generator, dev)
-    new_interval = uniform((b, m), cfg.turn_interval_min_s, cfg.turn_interval_max_s, generator, dev)
-    heading_goal = select(due, wrap_angle(state.heading + turn), state.heading_goal)
-    depth_goal = select(due, new_depth, state.depth_goal)
-    turn_timer = select(due, new_interval, turn_timer)
-
-    # evasive: flee the nearest AUV inside the trigger range for a while, then cool down.
-    # The target-AUV pairs run batch-last, [N, M, B] (see world.tensorops.batch_last).
-    auv, tgt = batch_last(auv_pos), batch_last(state.pos)  # [3, N, B], [3, M, B]
-    away_x = tgt[0][None] - auv[0][:, None]  # [N, M, B] from AUV to target
-    away_y = tgt[1][None] - auv[1][:, None]
-    away_z = tgt[2][None] - auv[2][:, None]
-    dist2 = torch.addcmul(torch.addcmul(away_x * away_x, away_y, away_y), away_z, away_z)
-    if auv_alive is not None:
-        dist2 = dist2 + batch_last(torch.where(auv_alive, 0.0, math.inf).to(dtype))[:, None]
-    nearest_dist2 = dist2.amin(dim=0)  # [M, B]
-    # The first AUV at that distance (all of them when every AUV is dead, which gives AUV 0).
-    auv_index = torch.arange(dist2.shape[0], dtype=dtype, device=dev)[:, None, None]
-    nearest = torch.add(auv_index, gt(dist2, nearest_dist2), alpha=dist2.shape[0]).amin(dim=0).long()[None]
-    flee_heading = torch.atan2(torch.gather(away_y, 0, nearest)[0], torch.gather(away_x, 0, nearest)[0]).t()
-    nearest_dist2 = nearest_dist2.t()  # [B, M]
-    was_evading = gt(state.evade_timer, 0.0)
-    evade_timer = (state.evade_timer - dt).clamp_min(0.0)
-    ended = was_evading * le(evade_timer, 0.0)
-    cooldown = select(
-        ended, torch.full_like(evade_timer, cfg.evasive_cooldown_s), (state.cooldown_timer - dt).clamp_min(0.0)
-    )
-    is_evasive = as_float(state.motion == EVASIVE, dtype)
-    trigger = is_evasive * le(evade_timer, 0.0) * le(cooldown, 0.0) * lt(nearest_dist2, cfg.evasive_trigger_m**2)
-    evade_timer = select(trigger, torch.full_like(evade_timer, cfg.evasive_duration_s), evade_timer)
-    evading = gt(evade_timer, 0.0)
-
-    # waypoint: head for the current waypoint; move on when it is reached.
-    def current_waypoint(index: torch.Tensor) -> torch.Tensor:
-        return channels_first(torch.gather(state.waypoints, 2, index[..., None, None].expand(b, m, 1, 3)).squeeze(2), 1)
-
-    wp = current_waypoint(state.waypoint_index)
-    to_x, to_y = wp[0] - pos[0], wp[1] - pos[1]
-    reached = torch.addcmul(to_x * to_x, to_y, to_y) < WAYPOINT_REACHED_M**2
-    waypoint_index = (state.waypoint_index + reached) % state.waypoints.shape[2]
-    wp = current_waypoint(waypoint_index)
+    heading_goal, depth_goal, turn_timer = _random_turn_goals(state, dt, cfg, generator)
+    flee_heading, evade_timer, cooldown, evading = _evasion(state, auv_pos, auv_alive, dt, cfg)
+    waypoint_index, wp = _waypoint_goal(state, pos)
     to_x, to_y = wp[0] - pos[0], wp[1] - pos[1]
 
-    is_wp = as_float(state.motion == WAYPOINT, dtype)
+    is_wp = as_float(state.motion == WAYPOINT, state.pos.dtype)
     goal_heading = select(is_wp, torch.atan2(to_y, to_x), select(evading, flee_heading, heading_goal))
     goal_depth = select(is_wp, -wp[2], depth_goal)
     speed = select(
         evading, (state.base_speed * cfg.evasive_speed_gain).clamp(max=cfg.evasive_speed_max_m_s), state.base_speed
     )
-
-    # Potential field: goal direction + wall repulsion + obstacle repulsion and circulation.
-    forward_x, forward_y = state.heading.cos(), state.heading.sin()
-    desired_x, desired_y = goal_heading.cos(), goal_heading.sin()
-    half = arena_size / 2.0
-    # Four walls with inward normals +e_x, +e_y, -e_x, -e_y, and their ramps [4, B, M].
-    wall_n = constant(((1.0, 0.0), (0.0, 1.0), (-1.0, 0.0), (0.0, -1.0)), dtype, dev)[..., None, None]
-    wall_w = _ramp(half + torch.stack((pos[0], pos[1], -pos[0], -pos[1])), cfg.wall_margin_m)
-    push_x, push_y = _avoid(desired_x, desired_y, wall_n[:, 0], wall_n[:, 1], wall_w, dim=0)
-    desired_x, desired_y = desired_x + push_x, desired_y + push_y
-    avoiding = wall_w.amax(dim=0)  # > 0 inside a margin
-    climb = torch.zeros_like(goal_depth)
-    if obstacles.radius.shape[1]:
-        # Batch-last, [K, M, B]: the obstacle terms of every target, summed over the obstacles (dim 0).
-        sdf, normal = obstacles.distance_and_normal(state.pos)  # [B, M, K], [B, M, K, 3]
-        normal_x, normal_y, normal_z = batch_last(normal)  # [K, M, B] each
-        forward_x, forward_y = batch_last(forward_x), batch_last(forward_y)  # [M, B]
-        share = torch.hypot(normal_x, normal_y)  # horizontal share of the normal
-        inv_share = 1.0 / share.clamp_min(1e-6)
-        n_x, n_y = normal_x * inv_share, normal_y * inv_share
-        weight = _ramp(batch_last(sdf), cfg.obstacle_margin_m)
-        tangent_x, tangent_y = -n_y, n_x
-        side = 2.0 * ge(torch.addcmul(tangent_x * forward_x, tangent_y, forward_y), 0.0) - 1.0
-        w_h = weight * gt(share, 0.1)
-        push_x, push_y = _avoid(batch_last(desired_x), batch_last(desired_y), n_x, n_y, w_h, dim=0)
-        circulate = AVOID_GAIN * w_h * side
-        desired_x = desired_x + (push_x + (circulate * tangent_x).sum(dim=0)).t()
-        desired_y = desired_y + (push_y + (circulate * tangent_y).sum(dim=0)).t()
-        # Over (under) an obstacle, the depth goal is raised (lowered) by up to the margin.
-        climb = ((weight * normal_z).sum(dim=0) * cfg.obstacle_margin_m).t()
-        avoiding = torch.maximum(avoiding, weight.amax(dim=0).t())
-    steer = select(gt(torch.hypot(desired_x, desired_y), 1e-6), torch.atan2(desired_y, desired_x), state.heading)
+    steer, climb, avoiding = _steer_clear(state, pos, goal_heading, obstacles, arena_size, cfg)
     # A random-turn goal that points into a wall or obstacle is replaced by the way out, and an
     # evading target keeps its escape heading once the evasion ends.
     heading_goal = select(torch.maximum(gt(avoiding, 0.0), evading) * (1.0 - is_wp), steer, heading_goal)
@@ -246,6 +169,118 @@ def step_targets(
         cooldown_timer=cooldown,
         waypoint_index=waypoint_index,
     )
+
+
+def _random_turn_goals(
+    state: TargetState, dt: float, cfg: TargetConfig, generator: torch.Generator
+) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """random_turn: at random intervals, a new heading goal and depth goal; (heading goal, depth
+    goal, turn timer), [B, M] each."""
+    b, m = state.heading.shape
+    dev = state.pos.device
+    lo, hi = cfg.depth_band_m
+    turn_timer = state.turn_timer - dt
+    due = le(turn_timer, 0.0)
+    turn = uniform((b, m), -MAX_RANDOM_TURN_RAD, MAX_RANDOM_TURN_RAD, generator, dev)
+    new_depth = uniform((b, m), lo, hi, generator, dev)
+    new_interval = uniform((b, m), cfg.turn_interval_min_s, cfg.turn_interval_max_s, generator, dev)
+    heading_goal = select(due, wrap_angle(state.heading + turn), state.heading_goal)
+    depth_goal = select(due, new_depth, state.depth_goal)
+    return heading_goal, depth_goal, select(due, new_interval, turn_timer)
+
+
+def _evasion(
+    state: TargetState, auv_pos: torch.Tensor, auv_alive: torch.Tensor | None, dt: float, cfg: TargetConfig
+) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
+    """evasive: flee the nearest live AUV inside the trigger range for a while, then cool down;
+    (flee heading, evasion timer, cooldown timer, evading as 0/1), [B, M] each.
+
+    The target-AUV pairs run batch-last, [N, M, B] (see world.tensorops.batch_last).
+    """
+    dev, dtype = state.pos.device, state.pos.dtype
+    auv, tgt = batch_last(auv_pos), batch_last(state.pos)  # [3, N, B], [3, M, B]
+    away_x = tgt[0][None] - auv[0][:, None]  # [N, M, B] from AUV to target
+    away_y = tgt[1][None] - auv[1][:, None]
+    away_z = tgt[2][None] - auv[2][:, None]
+    dist2 = torch.addcmul(torch.addcmul(away_x * away_x, away_y, away_y), away_z, away_z)
+    if auv_alive is not None:
+        dist2 = dist2 + batch_last(torch.where(auv_alive, 0.0, math.inf).to(dtype))[:, None]
+    nearest_dist2 = dist2.amin(dim=0)  # [M, B]
+    # The first AUV at that distance (all of them when every AUV is dead, which gives AUV 0).
+    auv_index = torch.arange(dist2.shape[0], dtype=dtype, device=dev)[:, None, None]
+    nearest = torch.add(auv_index, gt(dist2, nearest_dist2), alpha=dist2.shape[0]).amin(dim=0).long()[None]
+    flee_heading = torch.atan2(torch.gather(away_y, 0, nearest)[0], torch.gather(away_x, 0, nearest)[0]).t()
+    nearest_dist2 = nearest_dist2.t()  # [B, M]
+    was_evading = gt(state.evade_timer, 0.0)
+    evade_timer = (state.evade_timer - dt).clamp_min(0.0)
+    ended = was_evading * le(evade_timer, 0.0)
+    cooldown = select(
+        ended, torch.full_like(evade_timer, cfg.evasive_cooldown_s), (state.cooldown_timer - dt).clamp_min(0.0)
+    )
+    is_evasive = as_float(state.motion == EVASIVE, dtype)
+    trigger = is_evasive * le(evade_timer, 0.0) * le(cooldown, 0.0) * lt(nearest_dist2, cfg.evasive_trigger_m**2)
+    evade_timer = select(trigger, torch.full_like(evade_timer, cfg.evasive_duration_s), evade_timer)
+    return flee_heading, evade_timer, cooldown, gt(evade_timer, 0.0)
+
+
+def _waypoint_goal(state: TargetState, pos: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """waypoint: head for the current waypoint, moving on when it is reached; (waypoint index
+    [B, M], the waypoint [3, B, M]) for `pos: [3, B, M]`."""
+    b, m = state.heading.shape
+
+    def current_waypoint(index: torch.Tensor) -> torch.Tensor:
+        return channels_first(torch.gather(state.waypoints, 2, index[..., None, None].expand(b, m, 1, 3)).squeeze(2), 1)
+
+    wp = current_waypoint(state.waypoint_index)
+    to_x, to_y = wp[0] - pos[0], wp[1] - pos[1]
+    reached = torch.addcmul(to_x * to_x, to_y, to_y) < WAYPOINT_REACHED_M**2
+    waypoint_index = (state.waypoint_index + reached) % state.waypoints.shape[2]
+    return waypoint_index, current_waypoint(waypoint_index)
+
+
+def _steer_clear(
+    state: TargetState,
+    pos: torch.Tensor,
+    goal_heading: torch.Tensor,
+    obstacles: Obstacles,
+    arena_size: float,
+    cfg: TargetConfig,
+) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """Potential field: goal direction + wall repulsion + obstacle repulsion and circulation; (the
+    steering heading, the depth goal's rise over obstacles, the strongest ramp > 0 inside a
+    margin), [B, M] each, for `pos: [3, B, M]`."""
+    dev, dtype = state.pos.device, state.pos.dtype
+    forward_x, forward_y = state.heading.cos(), state.heading.sin()
+    desired_x, desired_y = goal_heading.cos(), goal_heading.sin()
+    half = arena_size / 2.0
+    # Four walls with inward normals +e_x, +e_y, -e_x, -e_y, and their ramps [4, B, M].
+    wall_n = constant(((1.0, 0.0), (0.0, 1.0), (-1.0, 0.0), (0.0, -1.0)), dtype, dev)[..., None, None]
+    wall_w = _ramp(half + torch.stack((pos[0], pos[1], -pos[0], -pos[1])), cfg.wall_margin_m)
+    push_x, push_y = _avoid(desired_x, desired_y, wall_n[:, 0], wall_n[:, 1], wall_w, dim=0)
+    desired_x, desired_y = desired_x + push_x, desired_y + push_y
+    avoiding = wall_w.amax(dim=0)  # > 0 inside a margin
+    climb = torch.zeros_like(state.heading)
+    if obstacles.radius.shape[1]:
+        # Batch-last, [K, M, B]: the obstacle terms of every target, summed over the obstacles (dim 0).
+        sdf, normal = obstacles.distance_and_normal(state.pos)  # [B, M, K], [B, M, K, 3]
+        normal_x, normal_y, normal_z = batch_last(normal)  # [K, M, B] each
+        forward_x, forward_y = batch_last(forward_x), batch_last(forward_y)  # [M, B]
+        share = torch.hypot(normal_x, normal_y)  # horizontal share of the normal
+        inv_share = 1.0 / share.clamp_min(1e-6)
+        n_x, n_y = normal_x * inv_share, normal_y * inv_share
+        weight = _ramp(batch_last(sdf), cfg.obstacle_margin_m)
+        tangent_x, tangent_y = -n_y, n_x
+        side = 2.0 * ge(torch.addcmul(tangent_x * forward_x, tangent_y, forward_y), 0.0) - 1.0
+        w_h = weight * gt(share, 0.1)
+        push_x, push_y = _avoid(batch_last(desired_x), batch_last(desired_y), n_x, n_y, w_h, dim=0)
+        circulate = AVOID_GAIN * w_h * side
+        desired_x = desired_x + (push_x + (circulate * tangent_x).sum(dim=0)).t()
+        desired_y = desired_y + (push_y + (circulate * tangent_y).sum(dim=0)).t()
+        # Over (under) an obstacle, the depth goal is raised (lowered) by up to the margin.
+        climb = ((weight * normal_z).sum(dim=0) * cfg.obstacle_margin_m).t()
+        avoiding = torch.maximum(avoiding, weight.amax(dim=0).t())
+    steer = select(gt(torch.hypot(desired_x, desired_y), 1e-6), torch.atan2(desired_y, desired_x), state.heading)
+    return steer, climb, avoiding
 
 
 def _avoid(
