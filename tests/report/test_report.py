@@ -96,6 +96,25 @@ def test_other_metrics_table_holds_the_mean_over_seeds_of_each_metric(sweep_dir,
                 )
 
 
+def test_the_return_terms_are_weighted_seed_means_that_add_up_to_the_return(sweep_dir, report_dir):
+    from samarl.experiments.report_markdown import RETURN_TERMS
+
+    rows = {
+        (r["scenario"], r["policy"]): r for r in _table((report_dir / "results.md").read_text(), "The return's terms")
+    }
+    for algo in ALGORITHMS:
+        for preset in PRESETS:
+            row = rows[(preset, algo.upper())]
+            weights = json.loads((sweep_dir / algo / preset / "seed0" / "scenario.json").read_text())["reward"]
+            terms = {t: float(row[f"{t} (weighted)"].split(" ")[0]) for t in RETURN_TERMS}
+            for t in RETURN_TERMS:
+                expected = weights[f"w_{t}"] * _seed_mean(sweep_dir, algo, preset, f"reward_{t}")
+                assert terms[t] == pytest.approx(expected, abs=0.006), (algo, preset, t)
+            # six terms rounded to two decimals: their sum is within 0.03 of the return
+            assert sum(terms.values()) == pytest.approx(float(row["evaluation return"].split(" ")[0]), abs=0.03)
+    assert ("4v2-calm", "scripted (reference)") in rows
+
+
 def test_results_json_holds_the_seed_means_and_their_bounded_interval(sweep_dir, report_dir):
     results = json.loads((report_dir / "results.json").read_text())["scenarios"]
     for algo in ALGORITHMS:

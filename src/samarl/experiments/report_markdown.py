@@ -21,6 +21,7 @@ from samarl.experiments.report_cells import (
     SEED_GOAL,
     SMOOTH_BINS,
     Cell,
+    algorithm_cell,
     convergence_cells,
     interference_cells,
     reference_cell,
@@ -346,6 +347,73 @@ def _final_return_section(sweep: Sweep) -> list[str]:
     ]
 
 
+# The reward's terms in the order of samarl.env.reward (the scene critic's, then the general one's).
+RETURN_TERMS = ("track", "vel", "approach", "form", "smooth", "safety")
+
+
+def _scaled(cell: Cell | None, weight: float) -> Cell | None:
+    """A cell of `weight` x the metric: mean and interval scale with a weight >= 0."""
+    if cell is None:
+        return None
+    s = cell.summary
+    return Cell(
+        Summary(weight * s.mean, weight * s.low, weight * s.high, s.n), cell.over, [weight * v for v in cell.values]
+    )
+
+
+def _preset_weights(sweep: Sweep, preset: str) -> dict[str, float] | None:
+    """{term: weight} of the preset's reward, from the scenario.json of one of its runs."""
+    for run in sweep.runs:
+        if run.preset == preset and "reward" in run.scenario:
+            reward = run.scenario["reward"]
+            if all(f"w_{t}" in reward for t in RETURN_TERMS):
+                return {t: float(reward[f"w_{t}"]) for t in RETURN_TERMS}
+    return None
+
+
+def _return_terms_section(sweep: Sweep) -> list[str]:
+    d = DECIMALS["return"]
+    rows, weights_seen = [], {}
+    for preset in sweep.presets():
+        weights = _preset_weights(sweep, preset)
+        if weights is None:
+            continue
+        weights_seen[preset] = weights
+        names = [(a, algorithm_cell) for a in sweep.algorithms()] + [
+            (p, reference_cell) for p in reference_order(sweep)
+        ]
+        for name, cell_of in names:
+            ret = cell_of(sweep, name, preset, "return")
+            if ret is None:
+                continue
+            terms = [_scaled(cell_of(sweep, name, preset, f"reward_{t}"), weights[t]) for t in RETURN_TERMS]
+            rows.append(
+                [preset, figures.label(name), f"{ret.summary.n} {ret.over}", _mean_interval(ret, d)]
+                + [_mean_interval(c, d) for c in terms]
+            )
+    if not rows:
+        return []
+    distinct = {tuple(w.items()) for w in weights_seen.values()}
+    if len(distinct) == 1:
+        w = next(iter(weights_seen.values()))
+        said = "the weights: " + ", ".join(f"{t} {w[t]:g}" for t in RETURN_TERMS)
+    else:
+        said = "the weights: " + "; ".join(
+            f"{p}: " + ", ".join(f"{t} {w[t]:g}" for t in RETURN_TERMS) for p, w in weights_seen.items()
+        )
+    header = ["scenario", "policy", "n", "evaluation return"] + [f"{t} (weighted)" for t in RETURN_TERMS]
+    return [
+        "## The return's terms",
+        "",
+        "The final evaluation's return split into the reward's terms, each its weight times its sum over "
+        f"the episode (averaged over AUVs), so that the terms add up to the return ({said}). "
+        "Where two policies' returns and accuracies rank them differently, this table says which term does it.",
+        "",
+        _markdown_table(header, rows),
+        "",
+    ]
+
+
 def results_markdown(
     sweep: Sweep,
     written: dict[str, list[Path]],
@@ -354,7 +422,7 @@ def results_markdown(
     agg: aggregate.Aggregate | None = None,
 ) -> str:
     """results.md: setup, figures, accuracy, across scenarios, convergence, calm and interfered,
-    the other metrics, returns and the 3-D snapshots (`written`: the figures drawn; `notes`: what
+    the other metrics, returns and their terms, and the 3-D snapshots (`written`: the figures drawn; `notes`: what
     the report could not draw; `snapshot_lines`: one line per scale)."""
     lines = (
         _intro(sweep)
@@ -366,6 +434,7 @@ def results_markdown(
         + _interference_section(sweep)
         + _other_metrics_section(sweep)
         + _final_return_section(sweep)
+        + _return_terms_section(sweep)
         + ["## 3-D snapshots", ""]
         + snapshot_lines
         + [""]
