@@ -91,6 +91,13 @@ def _legend_and_caption(fig, handles, caption: str, ncol: int, legend_right: boo
         fig.text(0.5, -0.01, textwrap.fill(caption, width_chars), ha="center", va="top", fontsize=8.5, color="0.25")
 
 
+def savefig_reproducibly(fig, path: str | os.PathLike, **kwargs) -> None:
+    """`fig.savefig` without a creation date in a PDF: a figure drawn again from the same data is
+    the same bytes (a report regenerated from the same runs changes no file)."""
+    metadata = {"CreationDate": None} if str(path).endswith(".pdf") else None
+    fig.savefig(path, metadata=metadata, **kwargs)
+
+
 def save_figure(fig, stem: str | os.PathLike) -> list[Path]:
     """Write `stem`.png and `stem`.pdf, each through a temporary file and `os.replace`."""
     stem = Path(stem)
@@ -99,7 +106,7 @@ def save_figure(fig, stem: str | os.PathLike) -> list[Path]:
     for ext in ("png", "pdf"):
         path = stem.with_name(f"{stem.name}.{ext}")
         tmp = stem.with_name(f".{stem.name}.tmp.{ext}")
-        fig.savefig(tmp, dpi=130, bbox_inches="tight")
+        savefig_reproducibly(fig, tmp, dpi=130, bbox_inches="tight")
         os.replace(tmp, path)
         paths.append(path)
     plt.close(fig)

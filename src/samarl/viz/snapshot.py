@@ -11,6 +11,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
+from samarl.viz.figures import savefig_reproducibly  # noqa: E402
 from samarl.viz.scene import SceneData  # noqa: E402
 
 TARGET_COLORS = plt.get_cmap("tab10")
@@ -103,6 +104,6 @@ def plot_phases(scene: SceneData, path: str, trail: int = 60, zoom: bool = True)
     # leave the top band to the figure title so that it does not sit on the middle panel's title
     fig.tight_layout(rect=(0, 0.03, 1, 0.93 if scene.title else 1))
     os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
-    fig.savefig(path, dpi=110)
+    savefig_reproducibly(fig, path, dpi=110)
     plt.close(fig)
     return path
