@@ -1,39 +1,80 @@
 """Mean over seeds [95 % bootstrap interval over seeds] of final evaluations, for the tables of
-docs/results/README.md that no sweep report holds (policies evaluated on another scenario).
+docs/results/README.md that no sweep report holds (policies evaluated on another scenario, and
+runs of one algorithm with another reward).
 
     python scripts/eval_table.py "docs/results/scale/records/scale/_reference/samarl@12v4-calm/48v16-calm/seed*/eval_final.json"
+    python scripts/eval_table.py --versus "A/seed*/eval_final.json" "B/seed*/eval_final.json"
 
 Each eval_final.json is one seed's evaluation; a seed's value is the mean over its episodes, the
 interval the percentile bootstrap over seeds that the report uses (samarl.experiments.stats).
+`--versus A B` compares two sets of seeds on one scenario: the accuracy of A minus that of B
+(the bootstrap interval of the difference, the seeds of each resampled independently) and the
+probability that a seed of A is more accurate than a seed of B (rliable's probability of
+improvement, with its stratified bootstrap interval).
 """
 
 from __future__ import annotations
 
+import argparse
 import glob
 import json
 import sys
 
 import numpy as np
 
-from samarl.experiments.stats import interval
+from samarl.experiments.stats import (
+    METRIC_BOUNDS,
+    difference_ci,
+    interval,
+    probability_of_improvement,
+    stratified_bootstrap,
+)
 
 METRICS = ("accuracy", "collisions", "distance_error_m", "bits_per_auv_s", "load_share", "delivery_ratio")
 
 
-def main(patterns: list[str]) -> None:
+def seed_values(pattern: str, metric: str) -> list[float]:
+    """One value per matching eval_final.json: the mean over its episodes with a value."""
+    files = sorted(glob.glob(pattern))
+    if not files:
+        sys.exit(f"no file matches {pattern}")
+    values = []
+    for path in files:
+        with open(path) as f:
+            episodes = [v for v in json.load(f)["metrics"][metric] if v is not None]
+        values.append(float(np.mean(episodes)))
+    return values
+
+
+def table(patterns: list[str]) -> None:
     for pattern in patterns:
-        files = sorted(glob.glob(pattern))
-        if not files:
-            sys.exit(f"no file matches {pattern}")
-        print(f"{pattern}: {len(files)} seeds")
+        print(f"{pattern}: {len(glob.glob(pattern))} seeds")
         for metric in METRICS:
-            values = []
-            for path in files:
-                with open(path) as f:
-                    episodes = [v for v in json.load(f)["metrics"][metric] if v is not None]
-                values.append(float(np.mean(episodes)))
+            values = seed_values(pattern, metric)
             s = interval(values, metric)
             print(f"  {metric:18s} {s.mean:.3f} [{s.low:.3f}, {s.high:.3f}]  ({', '.join(f'{v:.3f}' for v in values)})")
+
+
+def versus(a_pattern: str, b_pattern: str) -> None:
+    a, b = seed_values(a_pattern, "accuracy"), seed_values(b_pattern, "accuracy")
+    d = difference_ci(b, a, *METRIC_BOUNDS["accuracy"])
+    point, low, high = stratified_bootstrap(probability_of_improvement, np.array(a)[:, None], np.array(b)[:, None])
+    print(f"A: {a_pattern} ({len(a)} seeds)\nB: {b_pattern} ({len(b)} seeds)")
+    print(f"  accuracy, A - B      {d.mean:+.3f} [{d.low:+.3f}, {d.high:+.3f}]")
+    print(f"  P(A more accurate)   {float(point):.3f} [{float(low):.3f}, {float(high):.3f}]")
+
+
+def main(argv: list[str]) -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("patterns", nargs="+", help="globs of eval_final.json files, one set of seeds each")
+    parser.add_argument("--versus", action="store_true", help="compare the two sets given (A B)")
+    args = parser.parse_args(argv)
+    if args.versus:
+        if len(args.patterns) != 2:
+            parser.error(f"--versus compares two sets of seeds, A and B; got {len(args.patterns)} patterns")
+        versus(*args.patterns)
+    else:
+        table(args.patterns)
 
 
 if __name__ == "__main__":
