@@ -5,8 +5,8 @@ runs of one algorithm with another reward).
     python scripts/eval_table.py "docs/results/scale/records/scale/_reference/samarl@12v4-calm/48v16-calm/seed*/eval_final.json"
     python scripts/eval_table.py --versus "A/seed*/eval_final.json" "B/seed*/eval_final.json"
 
-Each eval_final.json is one seed's evaluation; a seed's value is the mean over its episodes, the
-interval the percentile bootstrap over seeds that the report uses (samarl.experiments.stats).
+Each eval_final.json is one seed's evaluation; a seed's value is the mean over its episodes
+(`report_cells.finite_mean`, as the report takes it), the interval the percentile bootstrap over seeds that the report uses (samarl.experiments.stats).
 `--versus A B` compares two sets of seeds on one scenario: the accuracy of A minus that of B
 (the bootstrap interval of the difference, the seeds of each resampled independently) and the
 probability that a seed of A is more accurate than a seed of B (rliable's probability of
@@ -22,6 +22,7 @@ import sys
 
 import numpy as np
 
+from samarl.experiments.report_cells import finite_mean
 from samarl.experiments.stats import (
     METRIC_BOUNDS,
     difference_ci,
@@ -33,30 +34,35 @@ from samarl.experiments.stats import (
 METRICS = ("accuracy", "collisions", "distance_error_m", "bits_per_auv_s", "load_share", "delivery_ratio")
 
 
-def seed_values(pattern: str, metric: str) -> list[float]:
-    """One value per matching eval_final.json: the mean over its episodes with a value."""
+def load(pattern: str) -> list[dict]:
+    """The metrics of every eval_final.json matching `pattern`, one per seed, read once."""
     files = sorted(glob.glob(pattern))
     if not files:
         sys.exit(f"no file matches {pattern}")
-    values = []
+    metrics = []
     for path in files:
         with open(path) as f:
-            episodes = [v for v in json.load(f)["metrics"][metric] if v is not None]
-        values.append(float(np.mean(episodes)))
-    return values
+            metrics.append(json.load(f)["metrics"])
+    return metrics
+
+
+def seed_values(records: list[dict], metric: str) -> list[float]:
+    """One value per seed: the mean over its episodes with a value, as the report's cells take it."""
+    return [finite_mean(r[metric]) for r in records]
 
 
 def table(patterns: list[str]) -> None:
     for pattern in patterns:
-        print(f"{pattern}: {len(glob.glob(pattern))} seeds")
+        records = load(pattern)
+        print(f"{pattern}: {len(records)} seeds")
         for metric in METRICS:
-            values = seed_values(pattern, metric)
+            values = seed_values(records, metric)
             s = interval(values, metric)
             print(f"  {metric:18s} {s.mean:.3f} [{s.low:.3f}, {s.high:.3f}]  ({', '.join(f'{v:.3f}' for v in values)})")
 
 
 def versus(a_pattern: str, b_pattern: str) -> None:
-    a, b = seed_values(a_pattern, "accuracy"), seed_values(b_pattern, "accuracy")
+    a, b = seed_values(load(a_pattern), "accuracy"), seed_values(load(b_pattern), "accuracy")
     d = difference_ci(b, a, *METRIC_BOUNDS["accuracy"])
     point, low, high = stratified_bootstrap(probability_of_improvement, np.array(a)[:, None], np.array(b)[:, None])
     print(f"A: {a_pattern} ({len(a)} seeds)\nB: {b_pattern} ({len(b)} seeds)")

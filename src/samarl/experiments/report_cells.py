@@ -42,7 +42,8 @@ METRICS = (
 DECIMALS = {key: d for key, _, d in METRICS} | {"return": 2}
 
 
-def _finite_mean(values) -> float:
+def finite_mean(values) -> float:
+    """The mean of a metric's finite episode values (None and NaN left out): one seed's value."""
     x = np.asarray([np.nan if v is None else v for v in values], dtype=float)
     x = x[np.isfinite(x)]
     return float(x.mean()) if len(x) else float("nan")
@@ -51,7 +52,7 @@ def _finite_mean(values) -> float:
 def seed_values(runs: list[Run], metric: str) -> dict[int, float]:
     """{seed: the mean over its final-evaluation episodes} for every complete seed with a value."""
     values = {
-        r.seed: _finite_mean(r.final["metrics"][metric])
+        r.seed: finite_mean(r.final["metrics"][metric])
         for r in runs
         if r.final is not None and metric in r.final["metrics"]
     }
@@ -61,7 +62,7 @@ def seed_values(runs: list[Run], metric: str) -> dict[int, float]:
 def per_seed(runs: list[Run], metric: str) -> list[float]:
     """One value per complete seed: the mean over its final-evaluation episodes."""
     return [
-        _finite_mean(r.final["metrics"][metric]) for r in runs if r.final is not None and metric in r.final["metrics"]
+        finite_mean(r.final["metrics"][metric]) for r in runs if r.final is not None and metric in r.final["metrics"]
     ]
 
 
@@ -87,7 +88,7 @@ def reference_cell(sweep: Sweep, policy: str, preset: str, metric: str) -> Cell 
     """Over seeds where the reference ran on the worlds of each training seed (seedS folders),
     like an algorithm; else over the episodes of its single evaluation."""
     refs = [r for r in sweep.references if r.policy == policy and r.preset == preset and metric in r.final["metrics"]]
-    per_seed = sorted((r.seed, _finite_mean(r.final["metrics"][metric])) for r in refs if r.seed is not None)
+    per_seed = sorted((r.seed, finite_mean(r.final["metrics"][metric])) for r in refs if r.seed is not None)
     if per_seed:
         values = [v for _, v in per_seed]
         return Cell(interval(values, metric), "seeds", values)
