@@ -30,22 +30,26 @@ def _count(text: str) -> int:
     return value
 
 
-def _add_common(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--preset", default="4v2-calm", help="scenario preset (see `samarl scenarios`)")
-    p.add_argument(
-        "--set",
-        dest="overrides",
-        action="append",
-        metavar="KEY=VALUE",
-        help="override a configuration field, e.g. --set reward.w_track=2.0 (repeatable)",
-    )
+def _add_repeatable(p: argparse.ArgumentParser, flag: str, dest: str, help: str) -> None:
+    """A repeatable KEY=VALUE option (--set, --algo-set, --trainer-set)."""
+    p.add_argument(flag, dest=dest, action="append", metavar="KEY=VALUE", help=help)
+
+
+def _add_device(p: argparse.ArgumentParser, threads_help: str = "torch CPU threads") -> None:
     p.add_argument("--device", default="cpu")
+    p.add_argument("--threads", type=_count, default=1, help=threads_help)
+
+
+def _add_common(p: argparse.ArgumentParser) -> None:
+    """The options of the commands that build one scenario: demo, evaluate, train."""
+    p.add_argument("--preset", default="4v2-calm", help="scenario preset (see `samarl scenarios`)")
+    _add_repeatable(
+        p, "--set", "overrides", "override a configuration field, e.g. --set reward.w_track=2.0 (repeatable)"
+    )
     p.add_argument("--seed", type=int, default=0)
-    p.add_argument(
-        "--threads",
-        type=_count,
-        default=1,
-        help="torch CPU threads (default 1: the batched kernels are small, and on a busy "
+    _add_device(
+        p,
+        "torch CPU threads (default 1: the batched kernels are small, and on a busy "
         "machine more threads mostly wait for each other; see docs/performance.md)",
     )
 
@@ -340,118 +344,10 @@ def cmd_robustness(args: argparse.Namespace) -> int:
     return 0
 
 
-def _add_pipeline_commands(sub: "argparse._SubParsersAction[argparse.ArgumentParser]") -> None:
-    """eval, view and sweep (docs/pipeline.md)."""
-    p = sub.add_parser(
-        "export",
-        help="write a run's trained policy alone (networks and normalisers, kilobytes, "
-        "weights-only) as a run directory of its own",
-    )
-    p.add_argument("run", metavar="RUN", help="run directory with checkpoint.pt")
-    p.add_argument("--out", required=True, help="directory to write (run.json, scenario.json, checkpoint.pt)")
-    p.set_defaults(func=cmd_export)
-    p = sub.add_parser("eval", help="final evaluation of a run (eval_final.json, trajectories.npz), or of a baseline")
-    p.add_argument("run", metavar="RUN", nargs="?", help="run directory (from samarl train or samarl sweep)")
-    p.add_argument("--episodes", type=_count, default=20, help="evaluation episodes (default 20, the metric's minimum)")
-    p.add_argument("--seed", type=int, help="evaluation seed (default 2000000 + the run's training seed)")
-    p.add_argument("--no-trajectories", action="store_true", help="do not write trajectories.npz")
-    p.add_argument(
-        "--policy",
-        choices=("checkpoint", "scripted", "random"),
-        default="checkpoint",
-        help="checkpoint: RUN's trained policy; scripted or random: a baseline written to --out",
-    )
-    p.add_argument(
-        "--preset",
-        help="scenario of a baseline without RUN (default 4v2-calm), or another scenario for RUN's policy "
-        "(the same observation size, any team size; no further training; with --out)",
-    )
-    p.add_argument(
-        "--set",
-        dest="overrides",
-        action="append",
-        metavar="KEY=VALUE",
-        help="override a field of the --preset scenario (repeatable)",
-    )
-    p.add_argument("--out", help="directory a baseline's, or RUN's policy's on --preset, evaluation is written to")
-    p.add_argument("--device", default="cpu")
-    p.add_argument("--threads", type=_count, default=1, help="torch CPU threads")
-    p.set_defaults(func=cmd_eval)
-    p = sub.add_parser("view", help="interactive 3-D replay (HTML) of one evaluated episode of a run")
-    p.add_argument("run", metavar="RUN", help="run directory (evaluated first when trajectories.npz is missing)")
-    p.add_argument("--episode", type=int, default=0, help="which evaluated episode (default 0)")
-    p.add_argument("--out", help="HTML file (default RUN/replay_episodeN.html)")
-    p.add_argument("--device", default="cpu")
-    p.add_argument("--threads", type=_count, default=1, help="torch CPU threads")
-    p.set_defaults(func=cmd_view)
-    p = sub.add_parser(
-        "robustness",
-        help="trained runs and the scripted controller under packet loss, dying "
-        "AUVs, stronger currents, a weaker sonar and the ideal network (resumable)",
-    )
-    p.add_argument("runs", metavar="RUN", nargs="+", help="trained run directories (one per algorithm and seed)")
-    p.add_argument(
-        "--out",
-        default="docs/results",
-        help="output folder: robustness.md, robustness.json and "
-        "robustness/, one file per evaluation (default docs/results)",
-    )
-    p.add_argument("--episodes", type=_count, default=20, help="unseen worlds per seed and condition (default 20)")
-    p.add_argument("--workers", type=_count, default=1, help="evaluations at once (processes)")
-    p.set_defaults(func=cmd_robustness)
-    p = sub.add_parser("sweep", help="train and evaluate a grid of runs (algorithm x preset x seed); resumable")
-    p.add_argument("--grid", help="TOML grid file (docs/pipeline.md); the options below replace its values")
-    p.add_argument("--out", default="runs/sweep", help="sweep directory (default runs/sweep)")
-    p.add_argument("--algos", help="comma-separated algorithm names, e.g. maddpg,samarl")
-    p.add_argument("--presets", help="comma-separated presets, e.g. 4v2-calm,12v4-calm")
-    p.add_argument("--seeds", help="comma-separated training seeds, e.g. 0,1,2")
-    # The counts below are plain integers on purpose: the grid checks them with the file's values
-    # and names the grid key in its error (samarl.experiments.sweep.load_grid).
-    p.add_argument("--steps", type=int, help="environment steps of each run (default 100000)")
-    p.add_argument("--num-envs", type=int, help="training environments per run (default: each algorithm's, as train)")
-    p.add_argument("--eval-episodes", type=int, help="episodes of every evaluation (default 20)")
-    p.add_argument(
-        "--set",
-        dest="overrides",
-        action="append",
-        metavar="KEY=VALUE",
-        help="override a scenario field of every run (repeatable)",
-    )
-    p.add_argument(
-        "--algo-set",
-        dest="algo_overrides",
-        action="append",
-        metavar="KEY=VALUE",
-        help="override a hyperparameter of every algorithm (repeatable)",
-    )
-    p.add_argument(
-        "--trainer-set",
-        dest="trainer_overrides",
-        action="append",
-        metavar="KEY=VALUE",
-        help="override a trainer setting of every run (repeatable)",
-    )
-    p.add_argument(
-        "--backend",
-        choices=("local", "ray"),
-        default="local",
-        help="local: worker processes on this machine; ray: Ray tasks (pip install 'samarl[ray]')",
-    )
-    p.add_argument("--workers", type=int, help="CPUs to keep busy (default: every core this process may use)")
-    p.add_argument("--address", help="Ray cluster address (ray backend; default: a local Ray instance)")
-    p.add_argument("--device", default="cpu")
-    p.add_argument("--no-progress", action="store_true", help="no progress bar")
-    p.set_defaults(func=cmd_sweep)
+Subparsers = "argparse._SubParsersAction[argparse.ArgumentParser]"
 
 
-def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
-        prog="samarl",
-        description="Multi-AUV multi-target tracking over acoustic ad-hoc networks with scene-adaptive MARL.",
-    )
-    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
-    p = sub.add_parser("scenarios", help="list the scenario presets with their key numbers")
-    p.set_defaults(func=cmd_scenarios)
+def _add_demo(sub: Subparsers) -> None:
     p = sub.add_parser(
         "demo",
         help="the main job: train SA-MARL for a few minutes, compare it with the scripted "
@@ -466,12 +362,18 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--no-progress", action="store_true")
     p.add_argument("--out", default="out/demo")
     p.set_defaults(func=cmd_demo)
+
+
+def _add_evaluate(sub: Subparsers) -> None:
     p = sub.add_parser("evaluate", help="evaluate a non-learning policy (scripted, random, idle) on a preset")
     _add_common(p)
     p.add_argument("--policy", default="scripted")
     p.add_argument("--episodes", type=_count, default=20)
     p.add_argument("--json", help="write per-episode metrics to this JSON file")
     p.set_defaults(func=cmd_evaluate)
+
+
+def _add_train(sub: Subparsers) -> None:
     p = sub.add_parser("train", help="train an algorithm on a preset (resumable)")
     _add_common(p)
     # With --resume --run-dir, the run's own algorithm, preset, seed, scenario, worlds and
@@ -495,26 +397,112 @@ def build_parser() -> argparse.ArgumentParser:
         help="start from the trained policy of run directory RUN (samarl, mappo: the same algorithm on a "
         "scenario with the same observation size, any team size; the critic starts fresh)",
     )
-    p.add_argument(
-        "--algo-set",
-        dest="algo_overrides",
-        action="append",
-        metavar="KEY=VALUE",
-        help="override an algorithm hyperparameter, e.g. --algo-set batch_size=256",
+    _add_repeatable(
+        p, "--algo-set", "algo_overrides", "override an algorithm hyperparameter, e.g. --algo-set batch_size=256"
     )
-    p.add_argument(
-        "--trainer-set",
-        dest="trainer_overrides",
-        action="append",
-        metavar="KEY=VALUE",
-        help="override a trainer setting, e.g. --trainer-set warmup_steps=2000",
+    _add_repeatable(
+        p, "--trainer-set", "trainer_overrides", "override a trainer setting, e.g. --trainer-set warmup_steps=2000"
     )
     p.set_defaults(func=cmd_train)
-    _add_pipeline_commands(sub)
+
+
+def _add_export(sub: Subparsers) -> None:
+    p = sub.add_parser(
+        "export",
+        help="write a run's trained policy alone (networks and normalisers, kilobytes, "
+        "weights-only) as a run directory of its own",
+    )
+    p.add_argument("run", metavar="RUN", help="run directory with checkpoint.pt")
+    p.add_argument("--out", required=True, help="directory to write (run.json, scenario.json, checkpoint.pt)")
+    p.set_defaults(func=cmd_export)
+
+
+def _add_eval(sub: Subparsers) -> None:
+    p = sub.add_parser("eval", help="final evaluation of a run (eval_final.json, trajectories.npz), or of a baseline")
+    p.add_argument("run", metavar="RUN", nargs="?", help="run directory (from samarl train or samarl sweep)")
+    p.add_argument("--episodes", type=_count, default=20, help="evaluation episodes (default 20, the metric's minimum)")
+    p.add_argument("--seed", type=int, help="evaluation seed (default 2000000 + the run's training seed)")
+    p.add_argument("--no-trajectories", action="store_true", help="do not write trajectories.npz")
+    p.add_argument(
+        "--policy",
+        choices=("checkpoint", "scripted", "random"),
+        default="checkpoint",
+        help="checkpoint: RUN's trained policy; scripted or random: a baseline written to --out",
+    )
+    p.add_argument(
+        "--preset",
+        help="scenario of a baseline without RUN (default 4v2-calm), or another scenario for RUN's policy "
+        "(the same observation size, any team size; no further training; with --out)",
+    )
+    _add_repeatable(p, "--set", "overrides", "override a field of the --preset scenario (repeatable)")
+    p.add_argument("--out", help="directory a baseline's, or RUN's policy's on --preset, evaluation is written to")
+    _add_device(p)
+    p.set_defaults(func=cmd_eval)
+
+
+def _add_view(sub: Subparsers) -> None:
+    p = sub.add_parser("view", help="interactive 3-D replay (HTML) of one evaluated episode of a run")
+    p.add_argument("run", metavar="RUN", help="run directory (evaluated first when trajectories.npz is missing)")
+    p.add_argument("--episode", type=int, default=0, help="which evaluated episode (default 0)")
+    p.add_argument("--out", help="HTML file (default RUN/replay_episodeN.html)")
+    _add_device(p)
+    p.set_defaults(func=cmd_view)
+
+
+def _add_robustness(sub: Subparsers) -> None:
+    p = sub.add_parser(
+        "robustness",
+        help="trained runs and the scripted controller under packet loss, dying "
+        "AUVs, stronger currents, a weaker sonar and the ideal network (resumable)",
+    )
+    p.add_argument("runs", metavar="RUN", nargs="+", help="trained run directories (one per algorithm and seed)")
+    p.add_argument(
+        "--out",
+        default="docs/results",
+        help="output folder: robustness.md, robustness.json and "
+        "robustness/, one file per evaluation (default docs/results)",
+    )
+    p.add_argument("--episodes", type=_count, default=20, help="unseen worlds per seed and condition (default 20)")
+    p.add_argument("--workers", type=_count, default=1, help="evaluations at once (processes)")
+    p.set_defaults(func=cmd_robustness)
+
+
+def _add_sweep(sub: Subparsers) -> None:
+    p = sub.add_parser("sweep", help="train and evaluate a grid of runs (algorithm x preset x seed); resumable")
+    p.add_argument("--grid", help="TOML grid file (docs/pipeline.md); the options below replace its values")
+    p.add_argument("--out", default="runs/sweep", help="sweep directory (default runs/sweep)")
+    p.add_argument("--algos", help="comma-separated algorithm names, e.g. maddpg,samarl")
+    p.add_argument("--presets", help="comma-separated presets, e.g. 4v2-calm,12v4-calm")
+    p.add_argument("--seeds", help="comma-separated training seeds, e.g. 0,1,2")
+    # The counts below are plain integers on purpose: the grid checks them with the file's values
+    # and names the grid key in its error (samarl.experiments.sweep.load_grid).
+    p.add_argument("--steps", type=int, help="environment steps of each run (default 100000)")
+    p.add_argument("--num-envs", type=int, help="training environments per run (default: each algorithm's, as train)")
+    p.add_argument("--eval-episodes", type=int, help="episodes of every evaluation (default 20)")
+    _add_repeatable(p, "--set", "overrides", "override a scenario field of every run (repeatable)")
+    _add_repeatable(p, "--algo-set", "algo_overrides", "override a hyperparameter of every algorithm (repeatable)")
+    _add_repeatable(p, "--trainer-set", "trainer_overrides", "override a trainer setting of every run (repeatable)")
+    p.add_argument(
+        "--backend",
+        choices=("local", "ray"),
+        default="local",
+        help="local: worker processes on this machine; ray: Ray tasks (pip install 'samarl[ray]')",
+    )
+    p.add_argument("--workers", type=int, help="CPUs to keep busy (default: every core this process may use)")
+    p.add_argument("--address", help="Ray cluster address (ray backend; default: a local Ray instance)")
+    p.add_argument("--device", default="cpu")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.set_defaults(func=cmd_sweep)
+
+
+def _add_report(sub: Subparsers) -> None:
     p = sub.add_parser("report", help="figures and results tables of a sweep directory DIR/ALGO/PRESET/seedS/")
     p.add_argument("dir", metavar="DIR")
     p.add_argument("--out", help="output folder (default DIR/report)")
     p.set_defaults(func=cmd_report)
+
+
+def _add_summarize(sub: Subparsers) -> None:
     p = sub.add_parser(
         "summarize",
         help="a sweep directory reduced to what `samarl report` reads, small enough to commit",
@@ -525,6 +513,30 @@ def build_parser() -> argparse.ArgumentParser:
         "--complete-only", action="store_true", help="leave out the runs still training (no eval_final.json yet)"
     )
     p.set_defaults(func=cmd_summarize)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="samarl",
+        description="Multi-AUV multi-target tracking over acoustic ad-hoc networks with scene-adaptive MARL.",
+    )
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+    p = sub.add_parser("scenarios", help="list the scenario presets with their key numbers")
+    p.set_defaults(func=cmd_scenarios)
+    # One builder per command, in the order `samarl --help` lists them.
+    for add in (
+        _add_demo,
+        _add_evaluate,
+        _add_train,
+        _add_export,
+        _add_eval,
+        _add_view,
+        _add_robustness,
+        _add_sweep,
+        _add_report,
+        _add_summarize,
+    ):
+        add(sub)
     return parser
 
 
