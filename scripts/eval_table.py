@@ -10,7 +10,8 @@ Each eval_final.json is one seed's evaluation; a seed's value is the mean over i
 `--versus A B` compares two sets of seeds on one scenario: the accuracy of A minus that of B
 (the bootstrap interval of the difference, the seeds of each resampled independently) and the
 probability that a seed of A is more accurate than a seed of B (rliable's probability of
-improvement, with its stratified bootstrap interval).
+improvement, with its stratified bootstrap interval); `--metric collisions` compares another
+metric the same way (then "higher" is worse).
 """
 
 from __future__ import annotations
@@ -18,6 +19,7 @@ from __future__ import annotations
 import argparse
 import glob
 import json
+import signal
 import sys
 
 import numpy as np
@@ -61,27 +63,31 @@ def table(patterns: list[str]) -> None:
             print(f"  {metric:18s} {s.mean:.3f} [{s.low:.3f}, {s.high:.3f}]  ({', '.join(f'{v:.3f}' for v in values)})")
 
 
-def versus(a_pattern: str, b_pattern: str) -> None:
-    a, b = seed_values(load(a_pattern), "accuracy"), seed_values(load(b_pattern), "accuracy")
-    d = difference_ci(b, a, *METRIC_BOUNDS["accuracy"])
+def versus(a_pattern: str, b_pattern: str, metric: str = "accuracy") -> None:
+    a, b = seed_values(load(a_pattern), metric), seed_values(load(b_pattern), metric)
+    d = difference_ci(b, a, *METRIC_BOUNDS.get(metric, (-np.inf, np.inf)))
     point, low, high = stratified_bootstrap(probability_of_improvement, np.array(a)[:, None], np.array(b)[:, None])
     print(f"A: {a_pattern} ({len(a)} seeds)\nB: {b_pattern} ({len(b)} seeds)")
-    print(f"  accuracy, A - B      {d.mean:+.3f} [{d.low:+.3f}, {d.high:+.3f}]")
-    print(f"  P(A more accurate)   {float(point):.3f} [{float(low):.3f}, {float(high):.3f}]")
+    print(f"  {metric}, A - B".ljust(26) + f"{d.mean:+.3f} [{d.low:+.3f}, {d.high:+.3f}]")
+    print(f"  P(A higher {metric})".ljust(26) + f"{float(point):.3f} [{float(low):.3f}, {float(high):.3f}]")
 
 
 def main(argv: list[str]) -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("patterns", nargs="+", help="globs of eval_final.json files, one set of seeds each")
     parser.add_argument("--versus", action="store_true", help="compare the two sets given (A B)")
+    parser.add_argument(
+        "--metric", choices=METRICS, default="accuracy", help="what --versus compares (default accuracy)"
+    )
     args = parser.parse_args(argv)
     if args.versus:
         if len(args.patterns) != 2:
             parser.error(f"--versus compares two sets of seeds, A and B; got {len(args.patterns)} patterns")
-        versus(*args.patterns)
+        versus(*args.patterns, metric=args.metric)
     else:
         table(args.patterns)
 
 
 if __name__ == "__main__":
+    signal.signal(signal.SIGPIPE, signal.SIG_DFL)  # `| head` ends the table quietly, as a Unix tool does
     main(sys.argv[1:])
