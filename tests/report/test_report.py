@@ -13,7 +13,7 @@ from samarl.experiments.stats import interval, mean_ci
 
 from report_sweep import ALGORITHMS, PRESETS, SEEDS
 
-FIGURES = ("convergence", "accuracy_polar", "communication", "snapshot_4v2")
+FIGURES = ("convergence", "accuracy_polar", "accuracy_collisions", "communication", "snapshot_4v2")
 
 
 def _table(md: str, heading: str) -> list[dict[str, str]]:

@@ -2,8 +2,8 @@
 
 The files it reads and how they are checked: samarl.experiments.sweep_reader.
 
-Written to the output folder (default DIR/report): convergence, accuracy_polar, communication
-and one snapshot_SCALE figure per scale, each as PNG and PDF, `results.md` and `results.json`.
+Written to the output folder (default DIR/report): convergence, accuracy_polar,
+accuracy_collisions, communication, performance_profile and one snapshot_SCALE figure per scale, each as PNG and PDF, `results.md` and `results.json`.
 How curves are binned and intervals computed: docs/pipeline-report.md.
 """
 
@@ -198,6 +198,13 @@ def write_report(root: str | os.PathLike, out: str | os.PathLike | None = None) 
     if accuracy:
         written["accuracy_polar"] = figures.plot_polar_bars(
             accuracy, out / "accuracy_polar", "Tracking accuracy", interval_note
+        )
+        written["accuracy_collisions"] = figures.plot_tradeoff(
+            accuracy,
+            by_scenario("collisions"),
+            out / "accuracy_collisions",
+            interval_note.replace("hatched references", "references, squares")
+            + " Random actions are left out (accuracy near 0, collisions far off the scale).",
         )
     else:
         notes.append("No run has eval_final.json yet: the accuracy and communication figures are not drawn.")

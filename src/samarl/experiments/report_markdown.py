@@ -46,6 +46,9 @@ FIGURE_CAPTIONS = {
     "convergence_beyond": "Convergence on the scenarios beyond the paper's six, drawn the same way.",
     "accuracy_polar": "Tracking accuracy per algorithm and scenario as a circular bar chart (the table below "
     "has the numbers); radial whiskers: 95 % interval.",
+    "accuracy_collisions": "Tracking accuracy against collisions per scenario, one point per algorithm "
+    "(mean over seeds) with both 95 % intervals: the accuracy does not count collisions, and a learner can "
+    "buy one with the other (up and to the left is better on both).",
     "performance_profile": "Performance profiles across scenarios: the share of seeds × scenarios whose "
     "accuracy is above each threshold (section Across scenarios).",
     "communication": "Beacon delivery ratio and bits per AUV per second per algorithm and scenario; error "

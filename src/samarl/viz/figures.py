@@ -1,5 +1,5 @@
 """The report's 2-D figures (matplotlib): convergence curves, the circular bar chart of tracking
-accuracy and grouped bar charts with intervals.
+accuracy, grouped bar charts with intervals and accuracy against collisions.
 
 Everything here draws plain numbers handed in by `samarl.experiments.report`; nothing is read
 from run directories or computed from episodes here. Every figure is saved as PNG and PDF.
@@ -340,6 +340,58 @@ def plot_grouped_bars(panels: list[tuple[str, dict[str, dict[str, Bar]]]], stem,
         ax.set_axisbelow(True)
     fig.tight_layout()
     _legend_and_caption(fig, _patches(names, col), caption, ncol=min(len(names), 5))
+    return save_figure(fig, stem)
+
+
+def plot_tradeoff(
+    accuracy: dict[str, dict[str, Bar]],
+    collisions: dict[str, dict[str, Bar]],
+    stem,
+    caption: str = "",
+    leave_out: tuple[str, ...] = ("random",),
+) -> list[Path]:
+    """Accuracy against collisions, one panel per scenario (three to a row): per name a point at
+    the two means with both 95 % intervals as whiskers; up and to the left is better on both.
+    `leave_out` names are not drawn (random actions sit far off the scale: the caption says so)."""
+    scenarios = [s for s in accuracy if s in collisions]
+    present = {n for s in scenarios for n in accuracy[s] if n in collisions[s] and n not in leave_out}
+    names = algorithm_order(present - set(REFERENCE_LABELS)) + [n for n in REFERENCE_LABELS if n in present]
+    col = colors(names)
+    ncols = min(len(scenarios), 3)
+    nrows = math.ceil(len(scenarios) / ncols)
+    fig, axes = plt.subplots(nrows, ncols, figsize=(4.4 * ncols, 3.9 * nrows), squeeze=False)
+    for ax, scenario in zip(axes.flat, scenarios):
+        for name in names:
+            a, c = accuracy[scenario].get(name), collisions[scenario].get(name)
+            if a is None or c is None or not (math.isfinite(a.mean) and math.isfinite(c.mean)):
+                continue
+            ax.errorbar(
+                c.mean,
+                a.mean,
+                xerr=[[c.mean - c.low], [c.high - c.mean]] if _finite_interval(c) else None,
+                yerr=[[a.mean - a.low], [a.high - a.mean]] if _finite_interval(a) else None,
+                fmt="s" if name in REFERENCE_LABELS else "o",
+                color=col[name],
+                ms=6,
+                elinewidth=1.0,
+                capsize=2.5,
+                zorder=3 if name == "samarl" else 2,
+            )
+        ax.set_title(scenario, fontsize=10)
+        ax.set_xlabel("collisions (AUV-steps per episode)")
+        ax.set_ylabel("tracking accuracy")
+        ax.set_xlim(left=0)
+        ax.grid(alpha=0.3)
+    for ax in list(axes.flat)[len(scenarios) :]:
+        ax.set_visible(False)
+    fig.tight_layout()
+    handles = [
+        matplotlib.lines.Line2D(
+            [], [], color=col[n], marker="s" if n in REFERENCE_LABELS else "o", ls="none", label=label(n)
+        )
+        for n in names
+    ]
+    _legend_and_caption(fig, handles, caption, ncol=min(len(handles), 5))
     return save_figure(fig, stem)
 
 
