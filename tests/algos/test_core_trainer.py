@@ -178,10 +178,12 @@ def test_a_killed_run_resumes_from_its_last_checkpoint(tmp_path):
     script = KILLED_RUN.format(tests=str(Path(__file__).parent), run_dir=str(run_dir))
     proc = subprocess.Popen([sys.executable, "-c", script], stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
     try:
-        deadline = time.time() + 60
+        # A bound on waiting, not a speed check: on a loaded machine (a low-priority test run beside
+        # training) the child's start-up alone, Python and torch, can take a minute.
+        deadline = time.time() + 300
         while not (run_dir / "checkpoint.pt").exists():
             assert proc.poll() is None, proc.stderr.read().decode()
-            assert time.time() < deadline, "no checkpoint within 60 s"
+            assert time.time() < deadline, "no checkpoint within 300 s"
             time.sleep(0.05)
         time.sleep(0.3)  # let it run on past the checkpoint, so the logs hold lines to discard
     finally:
