@@ -6,6 +6,7 @@ import argparse
 import json
 import os
 import sys
+from typing import TypeAlias
 
 import torch
 
@@ -344,7 +345,7 @@ def cmd_robustness(args: argparse.Namespace) -> int:
     return 0
 
 
-Subparsers = "argparse._SubParsersAction[argparse.ArgumentParser]"
+Subparsers: TypeAlias = "argparse._SubParsersAction[argparse.ArgumentParser]"
 
 
 def _add_demo(sub: Subparsers) -> None:
