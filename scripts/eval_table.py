@@ -6,7 +6,8 @@ runs of one algorithm with another reward).
     python scripts/eval_table.py --versus "A/seed*/eval_final.json" "B/seed*/eval_final.json"
 
 Each eval_final.json is one seed's evaluation; a seed's value is the mean over its episodes
-(`report_cells.finite_mean`, as the report takes it), the interval the percentile bootstrap over seeds that the report uses (samarl.experiments.stats).
+(`report_cells.finite_mean`, as the report takes it), the interval the percentile bootstrap over
+seeds that the report uses (samarl.experiments.stats).
 `--versus A B` compares two sets of seeds on one scenario: the accuracy of A minus that of B
 (the bootstrap interval of the difference, the seeds of each resampled independently) and the
 probability that a seed of A is more accurate than a seed of B (rliable's probability of
@@ -26,9 +27,9 @@ import numpy as np
 
 from samarl.experiments.report_cells import finite_mean
 from samarl.experiments.stats import (
-    METRIC_BOUNDS,
     difference_ci,
     interval,
+    metric_bounds,
     probability_of_improvement,
     stratified_bootstrap,
 )
@@ -65,7 +66,7 @@ def table(patterns: list[str]) -> None:
 
 def versus(a_pattern: str, b_pattern: str, metric: str = "accuracy") -> None:
     a, b = seed_values(load(a_pattern), metric), seed_values(load(b_pattern), metric)
-    d = difference_ci(b, a, *METRIC_BOUNDS.get(metric, (-np.inf, np.inf)))
+    d = difference_ci(b, a, *metric_bounds(metric))
     point, low, high = stratified_bootstrap(probability_of_improvement, np.array(a)[:, None], np.array(b)[:, None])
     print(f"A: {a_pattern} ({len(a)} seeds)\nB: {b_pattern} ({len(b)} seeds)")
     print(f"  {metric}, A - B".ljust(26) + f"{d.mean:+.3f} [{d.low:+.3f}, {d.high:+.3f}]")

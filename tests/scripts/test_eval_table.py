@@ -3,6 +3,7 @@ numbers against the eval_final.json files it reads."""
 
 import importlib.util
 import json
+import re
 from pathlib import Path
 
 import numpy as np
@@ -32,12 +33,8 @@ def _write_seeds(root: Path, accuracy: list[list[float]], collisions: list[list[
 
 def _line(out: str, start: str) -> list[float]:
     """The numbers of the output line that starts (after spaces) with `start`."""
-    line = next(x for x in out.splitlines() if x.strip().startswith(start))
-    rest = line.strip()[len(start) :]
-    return [
-        float(t)
-        for t in rest.replace("[", " ").replace("]", " ").replace(",", " ").replace("(", " ").replace(")", " ").split()
-    ]
+    line = next(x.strip() for x in out.splitlines() if x.strip().startswith(start))
+    return [float(t) for t in re.findall(r"[-+]?\d+(?:\.\d+)?", line[len(start) :])]
 
 
 def test_table_gives_the_mean_over_seeds_of_each_seeds_episode_mean(eval_table, tmp_path, capsys):

@@ -3,7 +3,8 @@
 The files it reads and how they are checked: samarl.experiments.sweep_reader.
 
 Written to the output folder (default DIR/report): convergence, accuracy_polar,
-accuracy_collisions, communication, performance_profile and one snapshot_SCALE figure per scale, each as PNG and PDF, `results.md` and `results.json`.
+accuracy_collisions, communication, performance_profile and one snapshot_SCALE figure per scale,
+each as PNG and PDF, `results.md` and `results.json`.
 How curves are binned and intervals computed: docs/pipeline-report.md.
 """
 
@@ -161,6 +162,15 @@ def _panel_grid(presets: list[str]) -> list[list[str]]:
     return [[f"{s}-{c}" for s in scales] for c in conditions]
 
 
+def _interval_note(references: str) -> str:
+    """The whiskers' caption of the report's figures; `references` says how they are drawn."""
+    return (
+        "Whiskers: 95 % bootstrap interval over seeds, inside the quantity's range; a seed's value is the "
+        f"mean over its final-evaluation episodes. References ({references}): over the worlds of each "
+        "training seed, or over the episodes of a single evaluation."
+    )
+
+
 def write_report(root: str | os.PathLike, out: str | os.PathLike | None = None) -> dict[str, list[Path]]:
     """Read the sweep under `root`, write figures, results.md and results.json to `out`
     (default root/report). Returns {item: [paths written]}."""
@@ -190,21 +200,17 @@ def write_report(root: str | os.PathLike, out: str | os.PathLike | None = None) 
             values.setdefault(preset, {})[name] = cell.bar
         return values
 
-    interval_note = (
-        "Whiskers: 95 % bootstrap interval over seeds (algorithms; each seed's value is the mean over its "
-        "final-evaluation episodes) or over episodes (hatched references), inside the quantity's range."
-    )
     accuracy = by_scenario("accuracy")
     if accuracy:
         written["accuracy_polar"] = figures.plot_polar_bars(
-            accuracy, out / "accuracy_polar", "Tracking accuracy", interval_note
+            accuracy, out / "accuracy_polar", "Tracking accuracy", _interval_note("hatched")
         )
         written["accuracy_collisions"] = figures.plot_tradeoff(
             accuracy,
             by_scenario("collisions"),
             out / "accuracy_collisions",
-            interval_note.replace("hatched references", "references, squares")
-            + " Random actions are left out (accuracy near 0, collisions far off the scale).",
+            _interval_note("squares") + " Random actions are left out (accuracy near 0, collisions far off the scale).",
+            leave_out=("random",),
         )
     else:
         notes.append("No run has eval_final.json yet: the accuracy and communication figures are not drawn.")
@@ -214,7 +220,7 @@ def write_report(root: str | os.PathLike, out: str | os.PathLike | None = None) 
     ]
     comm = [(name, v) for name, v in comm if v]
     if comm:
-        written["communication"] = figures.plot_grouped_bars(comm, out / "communication", interval_note)
+        written["communication"] = figures.plot_grouped_bars(comm, out / "communication", _interval_note("hatched"))
     agg = aggregate.across_scenarios(sweep)
     if agg is not None:
         written["performance_profile"] = figures.plot_performance_profiles(

@@ -37,6 +37,7 @@ METRIC_BOUNDS: dict[str, tuple[float, float]] = {
     "min_spacing_m": (0.0, math.inf),
     "collisions": (0.0, math.inf),
     "bits_per_auv_s": (0.0, math.inf),
+    "load_share": (0.0, math.inf),
     "head_recovery_cycles": (0.0, math.inf),
     "env_steps": (0.0, math.inf),
     "episodes": (0.0, math.inf),
@@ -147,10 +148,14 @@ def difference_ci(
     return Summary(diff, float(max(lo, b.min() - a.max())), float(min(hi, b.max() - a.min())), n)
 
 
+def metric_bounds(metric: str) -> tuple[float, float]:
+    """The range of `metric` (METRIC_BOUNDS); unbounded for a metric not listed."""
+    return METRIC_BOUNDS.get(metric, (-math.inf, math.inf))
+
+
 def interval(values, metric: str, confidence: float = CONFIDENCE) -> Summary:
     """The interval of the project: `bootstrap_ci` inside the bounds of `metric` (METRIC_BOUNDS)."""
-    low, high = METRIC_BOUNDS.get(metric, (-math.inf, math.inf))
-    return bootstrap_ci(values, low, high, confidence)
+    return bootstrap_ci(values, *metric_bounds(metric), confidence)
 
 
 INTERVAL_NOTE = (

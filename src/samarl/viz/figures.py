@@ -61,6 +61,11 @@ def algorithm_order(names) -> list[str]:
     return known + sorted(set(names) - set(known))
 
 
+def _with_references(names) -> list[str]:
+    """`names` in algorithm_order, the references (scripted, random) last."""
+    return algorithm_order(set(names) - set(REFERENCE_LABELS)) + [n for n in REFERENCE_LABELS if n in names]
+
+
 def colors(names: list[str]) -> dict[str, str]:
     """A fixed colour per name: SA-MARL red, references grey, the rest from tab10."""
     out: dict[str, str] = {}
@@ -219,8 +224,7 @@ def plot_polar_bars(values: dict[str, dict[str, Bar]], stem, title: str, caption
     in each sector one bar per name (algorithms, then references), a radial whisker for the
     95 % interval. An empty ring in the middle keeps the short bars visible."""
     scenarios = list(values)
-    names = algorithm_order({n for v in values.values() for n in v if n not in REFERENCE_LABELS})
-    names += [n for n in REFERENCE_LABELS if any(n in v for v in values.values())]
+    names = _with_references({n for v in values.values() for n in v})
     col = colors(names)
     hole = 0.3
     fig = plt.figure(figsize=(9.0, 8.4))
@@ -302,8 +306,7 @@ def plot_polar_bars(values: dict[str, dict[str, Bar]], stem, title: str, caption
 def plot_grouped_bars(panels: list[tuple[str, dict[str, dict[str, Bar]]]], stem, caption: str = "") -> list[Path]:
     """Side-by-side panels of grouped bars: per panel (y label, {scenario: {name: Bar}}), one group
     per scenario, one bar per name, error bars for the 95 % interval."""
-    names = algorithm_order({n for _, v in panels for s in v.values() for n in s if n not in REFERENCE_LABELS})
-    names += [n for n in REFERENCE_LABELS if any(n in s for _, v in panels for s in v.values())]
+    names = _with_references({n for _, v in panels for s in v.values() for n in s})
     col = colors(names)
     fig, axes = plt.subplots(1, len(panels), figsize=(6.4 * len(panels), 4.6), squeeze=False)
     for ax, (ylabel, values) in zip(axes[0], panels):
@@ -348,14 +351,14 @@ def plot_tradeoff(
     collisions: dict[str, dict[str, Bar]],
     stem,
     caption: str = "",
-    leave_out: tuple[str, ...] = ("random",),
+    leave_out: tuple[str, ...] = (),
 ) -> list[Path]:
     """Accuracy against collisions, one panel per scenario (three to a row): per name a point at
     the two means with both 95 % intervals as whiskers; up and to the left is better on both.
-    `leave_out` names are not drawn (random actions sit far off the scale: the caption says so)."""
+    `leave_out` names are not drawn (the caller says so in the caption)."""
     scenarios = [s for s in accuracy if s in collisions]
     present = {n for s in scenarios for n in accuracy[s] if n in collisions[s] and n not in leave_out}
-    names = algorithm_order(present - set(REFERENCE_LABELS)) + [n for n in REFERENCE_LABELS if n in present]
+    names = _with_references(present)
     col = colors(names)
     ncols = min(len(scenarios), 3)
     nrows = math.ceil(len(scenarios) / ncols)
