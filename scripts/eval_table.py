@@ -26,6 +26,7 @@ import sys
 import numpy as np
 
 from samarl.experiments.report_cells import finite_mean
+from samarl.experiments.report_markdown import format_interval
 from samarl.experiments.stats import (
     difference_ci,
     interval,
@@ -54,22 +55,26 @@ def seed_values(records: list[dict], metric: str) -> list[float]:
     return [finite_mean(r[metric]) for r in records]
 
 
+def _seeds(n: int) -> str:
+    return f"{n} seed" if n == 1 else f"{n} seeds"
+
+
 def table(patterns: list[str]) -> None:
     for pattern in patterns:
         records = load(pattern)
-        print(f"{pattern}: {len(records)} seeds")
+        print(f"{pattern}: {_seeds(len(records))}")
         for metric in METRICS:
             values = seed_values(records, metric)
             s = interval(values, metric)
-            print(f"  {metric:18s} {s.mean:.3f} [{s.low:.3f}, {s.high:.3f}]  ({', '.join(f'{v:.3f}' for v in values)})")
+            print(f"  {metric:18s} {s.mean:.3f} {format_interval(s, 3)}  ({', '.join(f'{v:.3f}' for v in values)})")
 
 
 def versus(a_pattern: str, b_pattern: str, metric: str = "accuracy") -> None:
     a, b = seed_values(load(a_pattern), metric), seed_values(load(b_pattern), metric)
     d = difference_ci(b, a, *metric_bounds(metric))
     point, low, high = stratified_bootstrap(probability_of_improvement, np.array(a)[:, None], np.array(b)[:, None])
-    print(f"A: {a_pattern} ({len(a)} seeds)\nB: {b_pattern} ({len(b)} seeds)")
-    print(f"  {metric}, A - B".ljust(26) + f"{d.mean:+.3f} [{d.low:+.3f}, {d.high:+.3f}]")
+    print(f"A: {a_pattern} ({_seeds(len(a))})\nB: {b_pattern} ({_seeds(len(b))})")
+    print(f"  {metric}, A - B".ljust(26) + f"{d.mean:+.3f} {format_interval(d, 3, signed=True)}")
     print(f"  P(A higher {metric})".ljust(26) + f"{float(point):.3f} [{float(low):.3f}, {float(high):.3f}]")
 
 

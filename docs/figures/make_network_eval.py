@@ -79,7 +79,7 @@ def main() -> None:
         pattern = re.compile(rf"(<!-- BEGIN measured: {name} -->\n).*?(<!-- END measured: {name} -->)", re.S)
         if not pattern.search(text):
             raise SystemExit(f"docs/communication.md has no measured section {name!r}")
-        text = pattern.sub(lambda m: m.group(1) + "\n".join(body) + "\n" + m.group(2), text)
+        text = pattern.sub(lambda m, body=body: m.group(1) + "\n".join(body) + "\n" + m.group(2), text)
     DOC.write_text(text)
 
 

@@ -94,13 +94,15 @@ def test_split_sums_to_total_with_the_configured_weights():
     assert c["safety"][0, 0] == -1.0 and c["safety"][0, 1] == 0.0
 
 
-def test_dead_auvs_get_no_reward():
+def _pair_inputs(dist_m, approach_before_m, approach_m, collided, alive):
+    """compute_reward's inputs for one world of two teammates 5 m apart on one target, moving at
+    1 m/s on every axis from rest, the target still (every argument but the reward's config)."""
     B, N = 1, 2
     mates = ~torch.eye(N, dtype=torch.bool).expand(B, N, N)
-    r = compute_reward(
-        dist_m=torch.tensor([[10.0, 10.0]]),
-        approach_before_m=torch.tensor([[22.0, 22.0]]),
-        approach_m=torch.tensor([[20.0, 20.0]]),
+    return dict(
+        dist_m=torch.tensor([dist_m]),
+        approach_before_m=torch.tensor([approach_before_m]),
+        approach_m=torch.tensor([approach_m]),
         pair_dist=torch.full((B, N, N), 5.0),
         same_target=mates,
         teammates=mates,
@@ -108,13 +110,17 @@ def test_dead_auvs_get_no_reward():
         vel=torch.ones(B, N, 3),
         prev_vel=torch.zeros(B, N, 3),
         target_vel=torch.zeros(B, N, 3),
-        collided=torch.ones(B, N, dtype=torch.bool),
-        alive=torch.tensor([[True, False]]),
-        cfg=CFG,
+        collided=torch.tensor([collided]),
+        alive=torch.tensor([alive]),
         v_max=2.5,
         a_max=1.0,
         dt=1.0,
     )
+
+
+def test_dead_auvs_get_no_reward():
+    kwargs = _pair_inputs([10.0, 10.0], [22.0, 22.0], [20.0, 20.0], collided=[True, True], alive=[True, False])
+    r = compute_reward(cfg=CFG, **kwargs)
     assert r.total[0, 1] == 0.0 and r.total[0, 0] != 0.0
 
 
@@ -133,25 +139,7 @@ def test_approach_shaping_is_the_discounted_change_of_the_potential_and_telescop
 
 
 def test_velocity_and_formation_count_only_within_the_coordination_range():
-    B, N = 1, 2
-    mates = ~torch.eye(N, dtype=torch.bool).expand(B, N, N)
-    kwargs = dict(
-        dist_m=torch.tensor([[40.0, 200.0]]),
-        approach_before_m=torch.tensor([[10.0, 170.0]]),
-        approach_m=torch.tensor([[10.0, 170.0]]),
-        pair_dist=torch.full((B, N, N), 5.0),
-        same_target=mates,
-        teammates=mates,
-        group_size=torch.full((B, N), 2),
-        vel=torch.ones(B, N, 3),
-        prev_vel=torch.zeros(B, N, 3),
-        target_vel=torch.zeros(B, N, 3),
-        collided=torch.zeros(B, N, dtype=torch.bool),
-        alive=torch.ones(B, N, dtype=torch.bool),
-        v_max=2.5,
-        a_max=1.0,
-        dt=1.0,
-    )
+    kwargs = _pair_inputs([40.0, 200.0], [10.0, 170.0], [10.0, 170.0], collided=[False, False], alive=[True, True])
     everywhere = compute_reward(cfg=CFG, **kwargs).components
     gated = compute_reward(cfg=RewardConfig(coordination_range_m=60.0), **kwargs).components
     for name in ("vel", "form"):

@@ -71,3 +71,12 @@ def test_versus_wants_two_sets_and_a_missing_set_is_named(eval_table, tmp_path):
         eval_table.main(["--versus", "one"])
     with pytest.raises(SystemExit, match="no file matches"):
         eval_table.main([str(tmp_path / "none" / "*.json")])
+
+
+def test_one_seed_has_no_interval(eval_table, tmp_path, capsys):
+    pattern = _write_seeds(tmp_path / "a", [[0.8, 0.9]], [[3, 5]])
+    eval_table.main([pattern])
+    out = capsys.readouterr().out
+    line = next(x for x in out.splitlines() if x.strip().startswith("accuracy"))
+    assert "1 seed\n" in out and "—" in line and "inf" not in line
+    assert _line(out, "accuracy") == pytest.approx([0.85, 0.85])  # the mean, then the one seed

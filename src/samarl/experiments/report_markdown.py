@@ -65,16 +65,19 @@ def _num(x: float, decimals: int) -> str:
     return "—" if not math.isfinite(x) else f"{x:.{decimals}f}"
 
 
-def _interval(s: Summary, decimals: int) -> str:
+def format_interval(s: Summary, decimals: int, signed: bool = False) -> str:
+    """'[low, high]', or '—' where there is no interval (one seed or episode); `signed` writes the
+    sign of each end (for differences)."""
     if s.n < 2 or not (math.isfinite(s.low) and math.isfinite(s.high)):
         return "—"
-    return f"[{s.low:.{decimals}f}, {s.high:.{decimals}f}]"
+    f = f"+.{decimals}f" if signed else f".{decimals}f"
+    return f"[{s.low:{f}}, {s.high:{f}}]"
 
 
 def _mean_interval(cell: Cell | None, decimals: int) -> str:
     if cell is None:
         return "—"
-    interval = _interval(cell.summary, decimals)
+    interval = format_interval(cell.summary, decimals)
     return _num(cell.summary.mean, decimals) + ("" if interval == "—" else f" {interval}")
 
 
@@ -208,7 +211,7 @@ def _figures_section(written: dict[str, list[Path]]) -> list[str]:
 def _accuracy_section(sweep: Sweep) -> list[str]:
     d = DECIMALS["accuracy"]
     rows = [
-        [preset, figures.label(name), _num(c.summary.mean, d), _interval(c.summary, d), str(c.summary.n), c.over]
+        [preset, figures.label(name), _num(c.summary.mean, d), format_interval(c.summary, d), str(c.summary.n), c.over]
         for preset, name, c in table_rows(sweep, "accuracy")
     ]
     header = ["scenario", "policy", "tracking accuracy", "95 % interval", "n", "interval over"]
@@ -264,7 +267,7 @@ def _interference_section(sweep: Sweep) -> list[str]:
             f"{calm.summary.n}, {interfered.summary.n}",
             _mean_interval(calm, d),
             _mean_interval(interfered, d),
-            f"{change.mean:+.{d}f} {_interval(change, d)}",
+            f"{change.mean:+.{d}f} {format_interval(change, d)}",
         ]
         for scale, algo, calm, interfered, change in cells
     ]
