@@ -267,7 +267,7 @@ def _interference_section(sweep: Sweep) -> list[str]:
             f"{calm.summary.n}, {interfered.summary.n}",
             _mean_interval(calm, d),
             _mean_interval(interfered, d),
-            f"{change.mean:+.{d}f} {format_interval(change, d)}",
+            f"{change.mean:+.{d}f} {format_interval(change, d, signed=True)}",
         ]
         for scale, algo, calm, interfered, change in cells
     ]
