@@ -106,6 +106,42 @@ def test_save_then_load_gives_identical_actions(algo):
     restored.close()
 
 
+def test_normalisers_are_shared_merged_by_every_worker_and_checkpointed():
+    """With the tracking task's normalisation the workers merge every step they take into the
+    shared statistics (the count is every worker step's rows), `act` reads them, and a checkpoint
+    restores them into shared memory."""
+    config = algorithm_config("maa3c", {**SMALL, "normalize_observations": True, "normalize_rewards": True})
+    algo = MAA3C(SPEC, config, seed=0, env_factory=FACTORY)
+    try:
+        metrics = algo.update()
+        assert all(math.isfinite(v) for v in metrics.values())
+        steps = algo.env_steps.value  # environment steps: worlds x time steps, summed over workers
+        assert algo.scaling.obs.count.item() == steps * SPEC.n_agents
+        assert algo.scaling.state.count.item() == steps
+        assert algo.scaling.returns.count.item() == steps * SPEC.n_agents
+        assert algo.scaling.obs.var.min() > 0 and algo.scaling.returns.var.item() > 0
+        obs = torch.randn(4, 3, 6)
+        raw = MAA3C(SPEC, algorithm_config("maa3c", SMALL), seed=0, env_factory=FACTORY)
+        raw.load_state_dict(algo.state_dict())  # the same networks, read without normalisation
+        assert not torch.equal(algo.act(obs, None, deterministic=True), raw.act(obs, None, deterministic=True))
+        restored = MAA3C(SPEC, config, seed=5, env_factory=FACTORY)
+        restored.load_state_dict(algo.state_dict())
+        assert all(b.is_shared() for b in restored.scaling.buffers())
+        assert torch.equal(algo.act(obs, None, deterministic=True), restored.act(obs, None, deterministic=True))
+    finally:
+        algo.close()
+
+
+def test_a_checkpoint_without_normalisers_loads(algo):
+    """Checkpoints written before the normalisers existed (runs without them) still load."""
+    state = algo.state_dict()
+    del state["modules"]["scaling"]
+    restored = MAA3C(SPEC, algorithm_config("maa3c", SMALL), seed=5, env_factory=FACTORY)
+    restored.load_state_dict(state)
+    obs = torch.randn(4, 3, 6)
+    assert torch.equal(algo.act(obs, None, deterministic=True), restored.act(obs, None, deterministic=True))
+
+
 def test_the_trainer_counts_worker_steps_toward_its_budget_and_logs_their_episodes(tmp_path):
     env = SyntheticEnv(SPEC, num_envs=2, seed=0)
     algo = MAA3C(SPEC, algorithm_config("maa3c", SMALL), seed=0)  # no factory: workers copy the trainer's env

@@ -23,6 +23,13 @@ Choices made here (docs/baselines-onpolicy.md):
 - **Returns**: the n-step return of the paper, computed as GAE with lambda = 1 (the two are equal),
   so a truncated episode bootstraps from its final state and a terminated one is cut, exactly as
   in MAPPO. No value normalisation (A3C has none).
+- **Input and reward normalisation** (`normalize_observations`, `normalize_rewards`; off in the
+  paper's form, on for the tracking task, as the on-policy core has them): running mean and
+  variance of observations and states, and the variance of each (world, agent)'s discounted return
+  to divide the reward by (`core/onpolicy.py`'s `ReturnScale`). The statistics live in shared
+  memory (`SharedScaling`); each worker takes a snapshot of them with theta' at the start of a
+  segment, acts and learns on the segment with that snapshot, and merges the segment's data into
+  the shared statistics under a lock.
 - **Processes**: `torch.multiprocessing` with the *forkserver* start method (*spawn* where there
   is none): workers start from a clean process, never by forking a parent that may run threads.
   The environment factory must therefore be picklable (e.g. a `functools.partial` of
@@ -62,6 +69,7 @@ from torch import nn
 from samarl.algos.core.algorithm import Collected
 from samarl.algos.core.base import AlgorithmBase
 from samarl.algos.core.networks import MLP, Activation
+from samarl.algos.core.normalization import RunningMeanStd
 from samarl.algos.core.returns import gae
 from samarl.algos.core.rollout import RolloutBuffer
 from samarl.algos.core.seeding import derive_seed, make_generator, seeded_init
@@ -90,6 +98,12 @@ class MAA3CConfig(StrictModel):
     layer_norm: bool = False
     initial_action_std: float = Field(0.5, gt=0.0)
     value_input: ValueInput = "agent_specific"
+    normalize_observations: bool = Field(
+        False, description="running mean/std normalisation of actor and critic inputs, shared by the workers"
+    )
+    normalize_rewards: bool = Field(
+        False, description="divide the reward by the std of its discounted return, shared by the workers"
+    )
     num_workers: int = Field(0, ge=0, description="worker processes; 0 = one per CPU core")
     steps_per_update: int = Field(4000, ge=1, description="environment steps of one update() call")
     worker_timeout_s: float = Field(600.0, gt=0.0, description="longest wait for a worker's reply")
@@ -138,6 +152,64 @@ class SharedAdam(torch.optim.Adam):
     def load_state_dict(self, state_dict: dict[str, Any]) -> None:
         super().load_state_dict(state_dict)  # replaces the state tensors with private copies
         self.share_memory()
+
+
+# ---------------------------------------------------------------------------- shared normalisers
+
+
+class SharedScaling(nn.Module):
+    """The running statistics MA-A3C normalises with: observations, states and the discounted
+    return G_t = gamma G_{t-1} (1 - done) + r_t of every (world, agent), pooled (the reward is
+    divided by sqrt(Var[G] + 1e-8)). One instance in shared memory is what `act` reads and
+    checkpoints hold; each worker keeps a private snapshot (`snapshot_from`) for its segment."""
+
+    def __init__(self, obs_dim: int, state_dim: int, config: MAA3CConfig) -> None:
+        super().__init__()
+        self.normalize_observations, self.normalize_rewards = config.normalize_observations, config.normalize_rewards
+        self.gamma = config.gamma
+        self.obs = RunningMeanStd(obs_dim)
+        self.state = RunningMeanStd(state_dim)
+        self.returns = RunningMeanStd(1)
+
+    @property
+    def active(self) -> bool:
+        return self.normalize_observations or self.normalize_rewards
+
+    @staticmethod
+    def _normalize(stats: RunningMeanStd, x: torch.Tensor) -> torch.Tensor:
+        """x normalised once the statistics hold data (the first segment of a run sees none)."""
+        return stats.normalize(x) if stats.count > 0 else x
+
+    def observations(self, obs: torch.Tensor) -> torch.Tensor:
+        return self._normalize(self.obs, obs) if self.normalize_observations else obs
+
+    @torch.no_grad()
+    def snapshot_from(self, shared: SharedScaling, lock: Any) -> None:
+        with lock:
+            for mine, theirs in zip(self.buffers(), shared.buffers()):
+                mine.copy_(theirs)
+
+    @torch.no_grad()
+    def merge(self, obs: torch.Tensor, state: torch.Tensor, running_return: torch.Tensor, lock: Any) -> None:
+        """Add one step's obs [B, N, O], state [B, S] and running returns [B, N] to the statistics."""
+        with lock:
+            if self.normalize_observations:
+                self.obs.update(obs)
+                self.state.update(state)
+            if self.normalize_rewards:
+                self.returns.update(running_return.reshape(-1, 1))
+
+    def segment(self, data: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
+        """The segment as the loss reads it: inputs normalised, rewards scaled (a new dict)."""
+        data = dict(data)
+        if self.normalize_observations:
+            for key in ("obs", "next_obs"):
+                data[key] = self._normalize(self.obs, data[key])
+            for key in ("state", "next_state"):
+                data[key] = self._normalize(self.state, data[key])
+        if self.normalize_rewards and self.returns.count > 0:
+            data["reward"] = data["reward"] / torch.sqrt(self.returns.var.to(data["reward"].dtype) + 1e-8)
+        return data
 
 
 # ---------------------------------------------------------------------------- the loss (paper order)
@@ -221,6 +293,8 @@ def worker_main(
     actor: GaussianActor,
     critic: nn.Module,
     optimizer: SharedAdam,
+    scaling: SharedScaling,
+    scaling_lock: Any,
     env_steps: Any,
     commands: Any,
     replies: Any,
@@ -236,7 +310,8 @@ def worker_main(
         result: StepResult = env.reset(seed=setup.env_seed)
         tracker = EpisodeTracker(env.num_envs, setup.spec.n_agents, torch.device("cpu"))
         generator = make_generator(setup.noise_seed)
-        local_actor, local_critic = copy.deepcopy(actor), copy.deepcopy(critic)
+        local_actor, local_critic, local_scaling = copy.deepcopy(actor), copy.deepcopy(critic), copy.deepcopy(scaling)
+        running_return = torch.zeros(env.num_envs, setup.spec.n_agents)  # G of every (world, agent)
         shared_params = [*actor.parameters(), *critic.parameters()]
         local_params = [*local_actor.parameters(), *local_critic.parameters()]
         rollout = RolloutBuffer(c.n_steps)
@@ -250,14 +325,20 @@ def worker_main(
                 # theta' <- theta
                 local_actor.load_state_dict(actor.state_dict())
                 local_critic.load_state_dict(critic.state_dict())
+                if scaling.active:
+                    local_scaling.snapshot_from(scaling, scaling_lock)
                 for _ in range(c.n_steps):
-                    u, _ = local_actor.sample(actor_input(result.obs), generator)
+                    u, _ = local_actor.sample(actor_input(local_scaling.observations(result.obs)), generator)
                     actions = u.clamp(-1.0, 1.0)
                     after = env.step(actions)
                     rollout.add(result, actions, after, raw_action=u)
                     episodes.extend(tracker.step(after))
+                    if scaling.active:
+                        running_return.mul_(c.gamma).add_(after.reward)
+                        scaling.merge(result.obs, result.state, running_return, scaling_lock)
+                        running_return[after.done] = 0.0
                     result = after
-                loss, stats = a3c_loss(local_actor, local_critic, rollout.data(), c)
+                loss, stats = a3c_loss(local_actor, local_critic, local_scaling.segment(rollout.data()), c)
                 rollout.clear()
                 for p in local_params:
                     p.grad = None
@@ -313,7 +394,8 @@ class MAA3C(AlgorithmBase):
 
     name: ClassVar[str] = "maa3c"
     config_class: ClassVar[type[MAA3CConfig]] = MAA3CConfig
-    checkpointed = ("actor", "critic", "optimizer")
+    checkpointed = ("actor", "critic", "optimizer", "scaling")
+    checkpoint_optional = ("scaling",)  # runs from before the normalisers existed had none
     config: MAA3CConfig
 
     def __init__(
@@ -335,13 +417,15 @@ class MAA3C(AlgorithmBase):
             self.critic = MLP(
                 value_input_dim(spec, c.value_input), 1, c.hidden, c.activation, c.layer_norm, orthogonal_init=True
             )
-        self.actor.share_memory()
-        self.critic.share_memory()
+        self.scaling = SharedScaling(o, spec.state_dim, c)
+        for shared in (self.actor, self.critic, self.scaling):
+            shared.share_memory()
         self.optimizer = SharedAdam([*self.actor.parameters(), *self.critic.parameters()], lr=c.lr, eps=c.adam_eps)
         self.env_factory = env_factory
         self.num_workers = c.num_workers or default_worker_count()
         self._context = worker_context()
         self.env_steps = self._context.Value("q", 0)  # the shared step counter, every worker's steps
+        self.scaling_lock = self._context.Lock()  # workers merge into the shared statistics one at a time
         self.processes: list = []
         self._commands: list = []
         self._replies: Any = None
@@ -353,7 +437,7 @@ class MAA3C(AlgorithmBase):
     @torch.no_grad()
     def act(self, obs: torch.Tensor, state: torch.Tensor | None, *, deterministic: bool) -> torch.Tensor:
         """obs [B, N, O] -> a [B, N, A] = clip(mu(o_i, e_i)) (deterministic) or clip(u), u ~ pi."""
-        x = actor_input(obs)
+        x = actor_input(self.scaling.observations(obs))
         if deterministic:
             return self.actor.mean(x).clamp(-1.0, 1.0)
         u, _ = self.actor.sample(x, self.generator)
@@ -390,7 +474,17 @@ class MAA3C(AlgorithmBase):
                 target=worker_main,
                 name=f"maa3c-worker-{rank}",
                 daemon=True,
-                args=(setup, self.actor, self.critic, self.optimizer, self.env_steps, commands, self._replies),
+                args=(
+                    setup,
+                    self.actor,
+                    self.critic,
+                    self.optimizer,
+                    self.scaling,
+                    self.scaling_lock,
+                    self.env_steps,
+                    commands,
+                    self._replies,
+                ),
             )
             process.start()
             self.processes.append(process)
@@ -458,10 +552,20 @@ class MAA3C(AlgorithmBase):
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
         """Copies into the shared tensors; running workers are ended first (their optimiser state
-        would be stale) and restart, with fresh environments, at the next call."""
+        would be stale) and restart, with fresh environments, at the next call. A checkpoint from
+        before `normalize_observations` / `normalize_rewards` existed loads with empty statistics."""
         self.close()
         super().load_state_dict(state)
         self.env_steps.value = int(state["env_steps"])
 
 
-__all__ = ["MAA3C", "MAA3CConfig", "SharedAdam", "EnvCopies", "a3c_loss", "n_step_returns", "default_worker_count"]
+__all__ = [
+    "MAA3C",
+    "MAA3CConfig",
+    "SharedAdam",
+    "SharedScaling",
+    "EnvCopies",
+    "a3c_loss",
+    "n_step_returns",
+    "default_worker_count",
+]

@@ -147,7 +147,7 @@ def load_policy(run_dir: str | os.PathLike, device: torch.device | str = "cpu") 
         raise RunError(f"{path} holds a {state['name']!r} checkpoint but run.json names {algo.name!r}")
     for attr in algo.checkpointed:
         module = getattr(algo, attr)
-        if isinstance(module, nn.Module):
+        if isinstance(module, nn.Module) and (attr in state["modules"] or attr not in algo.checkpoint_optional):
             module.load_state_dict(state["modules"][attr])
     return algo, int(payload["counters"]["env_steps"])
 

@@ -37,6 +37,8 @@ class AlgorithmBase:
     name: ClassVar[str]
     config_class: ClassVar[type[StrictModel]]
     checkpointed: ClassVar[tuple[str, ...]] = ()
+    checkpoint_optional: ClassVar[tuple[str, ...]] = ()
+    """Entries of `checkpointed` that checkpoints of an earlier version may lack (they load as built)."""
     needs_extras: ClassVar[tuple[str, ...]] = ()
     """The environment's extras (`samarl.env.spec.EXTRAS`) this algorithm cannot learn without."""
     reads_extras: ClassVar[tuple[str, ...]] = ()
@@ -70,7 +72,8 @@ class AlgorithmBase:
         if state["name"] != self.name:
             raise ValueError(f"checkpoint of {state['name']!r} cannot be loaded into {self.name!r}")
         for attr in self.checkpointed:
-            getattr(self, attr).load_state_dict(copy.deepcopy(state["modules"][attr]))
+            if attr in state["modules"] or attr not in self.checkpoint_optional:
+                getattr(self, attr).load_state_dict(copy.deepcopy(state["modules"][attr]))
         self.generator.set_state(state["generator"])
         self.updates = int(state["updates"])
 
