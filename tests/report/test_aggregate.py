@@ -42,24 +42,50 @@ def _matrix(sweep: Sweep, algo: str, seeds) -> np.ndarray:
     return np.array([[by[(p, s)] for p in presets] for s in seeds])
 
 
-def test_the_aggregate_is_over_the_scenarios_and_seeds_every_algorithm_has():
+def test_the_aggregate_is_over_sa_marls_scenarios_and_a_baseline_short_of_them_is_compared_apart():
     sweep = _sweep()
     agg = aggregate.across_scenarios(sweep)
-    assert agg.scenarios == ["4v2-calm", "12v4-calm"]
-    assert agg.seeds == {"samarl": [0, 1, 2], "mappo": [0, 1]}
+    # SA-MARL has finished 6v3-calm too (seed 0 only), MAPPO has not: MAPPO is compared apart
+    assert agg.scenarios == ["4v2-calm", "6v3-calm", "12v4-calm"]
+    assert agg.seeds == {"samarl": [0]} and set(agg.partial) == {"mappo"}
+    pair = agg.partial["mappo"]
+    assert pair.scenarios == ["4v2-calm", "12v4-calm"]
+    assert pair.seeds == {"samarl": [0, 1, 2], "mappo": [0, 1]}
     x, y = _matrix(sweep, "samarl", [0, 1, 2]), _matrix(sweep, "mappo", [0, 1])
-    assert agg.iqm["samarl"][0] == pytest.approx(iqm(x))
-    assert agg.mean["mappo"][0] == pytest.approx(y.mean())
-    point, low, high = agg.improvement["mappo"]
+    assert pair.iqm["samarl"][0] == pytest.approx(iqm(x))
+    assert pair.mean["mappo"][0] == pytest.approx(y.mean())
+    point, low, high = pair.improvement["mappo"]
     assert point == pytest.approx(probability_of_improvement(x, y)) and 0.0 <= low <= point <= high <= 1.0
-    assert "samarl" not in agg.improvement
+    assert "samarl" not in pair.improvement and not pair.partial
     profile = agg.profiles["samarl"][0]
     assert profile[0] == 1.0 and (np.diff(profile) <= 0).all()
 
 
-def test_no_aggregate_without_a_scenario_every_algorithm_finished():
+def test_every_algorithm_on_sa_marls_scenarios_shares_one_table_and_without_sa_marl_the_common_ones_count():
+    sweep = _sweep()
+    full = Sweep(sweep.root, [r for r in sweep.runs if r.preset != "6v3-calm"], [])
+    agg = aggregate.across_scenarios(full)
+    assert agg.scenarios == ["4v2-calm", "12v4-calm"] and not agg.partial
+    assert agg.seeds == {"samarl": [0, 1, 2], "mappo": [0, 1]}
+    assert agg.improvement["mappo"] == pytest.approx(
+        aggregate.across_scenarios(sweep).partial["mappo"].improvement["mappo"]
+    )
+    lines = aggregate.markdown(agg, str)
+    assert not any("not finished every one" in line for line in lines)
+    assert any("not finished every one" in line for line in aggregate.markdown(aggregate.across_scenarios(sweep), str))
+    no_reference = Sweep(
+        sweep.root, [r for r in sweep.runs if r.algorithm == "mappo"] + [_run("dsbm", "12v4-calm", 0, [0.2] * 4)], []
+    )
+    agg = aggregate.across_scenarios(no_reference)
+    assert agg.scenarios == ["12v4-calm"] and agg.seeds == {"dsbm": [0], "mappo": [0, 1]} and not agg.improvement
+
+
+def test_a_baseline_sharing_no_scenario_with_sa_marl_is_left_out_and_no_finished_run_gives_none():
     runs = [_run("samarl", "4v2-calm", 0, [0.9]), _run("mappo", "12v4-calm", 0, [0.4])]
-    assert aggregate.across_scenarios(Sweep(Path("/s"), runs, [])) is None
+    agg = aggregate.across_scenarios(Sweep(Path("/s"), runs, []))
+    assert agg.scenarios == ["4v2-calm"] and list(agg.seeds) == ["samarl"] and not agg.partial
+    unfinished = [_run("samarl", "4v2-calm", 0, None), _run("mappo", "4v2-calm", 0, None)]
+    assert aggregate.across_scenarios(Sweep(Path("/s"), unfinished, [])) is None
 
 
 def test_cells_short_of_their_seed_goal_are_named():
@@ -79,8 +105,11 @@ def test_results_json_has_the_seed_counts_and_the_aggregate(report_dir):
             else:
                 assert cell["seeds"] is None, name
     across = results["across_scenarios"]
-    assert across["metric"] == "accuracy" and across["scenarios"]
-    for entry in across["algorithms"].values():
+    assert across["metric"] == "accuracy" and across["scenarios"] and "partial" in across
+    for entry in [
+        *across["algorithms"].values(),
+        *(e for p in across["partial"].values() for e in p["algorithms"].values()),
+    ]:
         point, low, high = entry["iqm"]
         assert 0.0 <= low <= point <= high <= 1.0
 

@@ -277,19 +277,27 @@ def _results_json(sweep: Sweep, agg: aggregate.Aggregate | None = None) -> dict[
     result: dict[str, Any] = {"scenarios": out}
     if agg is not None:
         result["across_scenarios"] = {
-            "metric": agg.metric,
-            "scenarios": agg.scenarios,
-            "algorithms": {
-                a: {
-                    "seeds": agg.seeds[a],
-                    "iqm": [_json_number(v) for v in agg.iqm[a]],
-                    "mean": [_json_number(v) for v in agg.mean[a]],
-                    "p_samarl_better": [_json_number(v) for v in agg.improvement[a]] if a in agg.improvement else None,
-                }
-                for a in agg.iqm
-            },
+            **_aggregate_json(agg),
+            "partial": {a: _aggregate_json(pair) for a, pair in agg.partial.items()},
         }
     return result
+
+
+def _aggregate_json(agg: aggregate.Aggregate) -> dict[str, Any]:
+    """An aggregate's scenarios and, per algorithm, its seeds, IQM, mean and P(SA-MARL > it)."""
+    return {
+        "metric": agg.metric,
+        "scenarios": agg.scenarios,
+        "algorithms": {
+            a: {
+                "seeds": agg.seeds[a],
+                "iqm": [_json_number(v) for v in agg.iqm[a]],
+                "mean": [_json_number(v) for v in agg.mean[a]],
+                "p_samarl_better": [_json_number(v) for v in agg.improvement[a]] if a in agg.improvement else None,
+            }
+            for a in agg.iqm
+        },
+    }
 
 
 __all__ = ["ReportError", "load_sweep", "write_report", "convergence_curve", "binned", "smoothed", "bin_width"]
