@@ -166,7 +166,6 @@ class SharedScaling(nn.Module):
     def __init__(self, obs_dim: int, state_dim: int, config: MAA3CConfig) -> None:
         super().__init__()
         self.normalize_observations, self.normalize_rewards = config.normalize_observations, config.normalize_rewards
-        self.gamma = config.gamma
         self.obs = RunningMeanStd(obs_dim)
         self.state = RunningMeanStd(state_dim)
         self.returns = RunningMeanStd(1)
