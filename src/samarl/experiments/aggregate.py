@@ -62,7 +62,9 @@ def _estimate(point, low, high) -> Estimate:
     return float(point), float(low), float(high)
 
 
-def _aggregate(metric: str, scores: dict[str, dict[str, list[float]]], algos: list[str], scenarios: list[str]):
+def _aggregate(
+    metric: str, scores: dict[str, dict[str, list[float]]], algos: list[str], scenarios: list[str]
+) -> Aggregate | None:
     """rliable's aggregates of `algos` over `scenarios` (None when no algorithm has a seed complete on all)."""
     matrices, seeds = {}, {}
     for a in algos:
