@@ -145,9 +145,9 @@ def load_policy(run_dir: str | os.PathLike, device: torch.device | str = "cpu") 
     state = payload["algo"]
     if state["name"] != algo.name:
         raise RunError(f"{path} holds a {state['name']!r} checkpoint but run.json names {algo.name!r}")
-    for attr in algo.checkpointed:
+    for attr in algo.saved_modules(state):
         module = getattr(algo, attr)
-        if isinstance(module, nn.Module) and (attr in state["modules"] or attr not in algo.checkpoint_optional):
+        if isinstance(module, nn.Module):
             module.load_state_dict(state["modules"][attr])
     return algo, int(payload["counters"]["env_steps"])
 

@@ -71,11 +71,14 @@ class AlgorithmBase:
     def load_state_dict(self, state: dict[str, Any]) -> None:
         if state["name"] != self.name:
             raise ValueError(f"checkpoint of {state['name']!r} cannot be loaded into {self.name!r}")
-        for attr in self.checkpointed:
-            if attr in state["modules"] or attr not in self.checkpoint_optional:
-                getattr(self, attr).load_state_dict(copy.deepcopy(state["modules"][attr]))
+        for attr in self.saved_modules(state):
+            getattr(self, attr).load_state_dict(copy.deepcopy(state["modules"][attr]))
         self.generator.set_state(state["generator"])
         self.updates = int(state["updates"])
+
+    def saved_modules(self, state: dict[str, Any]) -> list[str]:
+        """The `checkpointed` entries a checkpoint's state holds, or must hold (the optional ones it lacks are left out)."""
+        return [a for a in self.checkpointed if a in state["modules"] or a not in self.checkpoint_optional]
 
     def restart_episodes(self) -> None:
         """The worlds were reset outside an episode end (a new run on this algorithm): forget
